@@ -1,0 +1,48 @@
+# The two commands the README promises: `make run` and `make test`. Both create or refresh .venv.
+PYTHON ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+PIP := $(BIN)/python -m pip
+
+# Machines without internet use the local copy of the G1 model files beside the project.
+SHARED_MENAGERIE := $(abspath ../shared/menagerie)
+ifneq ($(wildcard $(SHARED_MENAGERIE)/unitree_g1),)
+export MENAGERIE_ROOT ?= $(SHARED_MENAGERIE)
+endif
+# Offscreen rendering (video export, screenshots) without a display.
+export MUJOCO_GL ?= egl
+
+RUN_ARGS ?=
+
+.PHONY: run test install install-test lint bench clean
+
+$(BIN)/python:
+	$(PYTHON) -m venv $(VENV)
+	$(PIP) install --quiet --upgrade pip
+
+# Reinstall only when the install inputs change, so repeated runs start fast.
+$(VENV)/.installed: $(BIN)/python pyproject.toml constraints.txt
+	$(PIP) install --quiet -c constraints.txt -e .
+	touch $@
+
+$(VENV)/.installed-test: $(VENV)/.installed
+	$(PIP) install --quiet -c constraints.txt -e '.[test]'
+	touch $@
+
+install: $(VENV)/.installed
+install-test: $(VENV)/.installed-test
+
+run: install
+	$(BIN)/extremcontrol stand $(RUN_ARGS)
+
+test: install-test
+	$(BIN)/python -m pytest $(PYTEST_ARGS)
+
+lint: install-test
+	$(BIN)/ruff check controller sim policies server console recordings tests
+
+bench: install
+	$(BIN)/extremcontrol bench mapping --json -
+
+clean:
+	rm -rf $(VENV) .pytest_cache .hypothesis

@@ -1,0 +1,267 @@
+"""A synthetic human operator: procedural motions of the tracked bodies, in our world frame.
+
+It stands in for a person in a capture volume, so the whole stack runs and is tested without
+hardware. Every motion starts in the calibration pose of DESIGN.md (upright, feet under the hips,
+both arms straight forward at shoulder height) and blends into the motion afterwards.
+
+Body proportions follow common anthropometric ratios of stature (pelvis at 0.53 H, shoulders at
+0.82 H, arm reach 0.36 H); each can be overridden. Trackers sit on the body with fixed, non-trivial
+mounting rotations, as real ones do, so the mapping's per-link offsets are exercised.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+
+from controller.quaternion import quat_from_axis_angle, quat_from_yaw, quat_mul
+
+Motion = Literal["calibration", "reciprocate", "reach", "squat", "step", "walk", "turn",
+                 "walk_turn"]
+MOTIONS: tuple[str, ...] = ("calibration", "reciprocate", "reach", "squat", "step", "walk", "turn",
+                            "walk_turn")
+
+# Bodies the synthetic operator produces; the first six are the project's tracked links.
+BODY_NAMES: tuple[str, ...] = ("pelvis", "torso", "left_hand", "right_hand", "left_foot",
+                               "right_foot", "head")
+
+
+def _mount(axis: tuple[float, float, float], angle: float) -> np.ndarray:
+    return quat_from_axis_angle(np.asarray(axis, float) / np.linalg.norm(axis), angle)
+
+
+# Tracker orientation relative to the body segment (w, x, y, z): arbitrary but fixed.
+DEFAULT_MOUNTS = np.stack([
+    _mount((0, 0, 1), 0.3),      # pelvis: belt marker set turned a little
+    _mount((1, 0, 0), -0.2),     # torso: chest plate tilted
+    _mount((1, 1, 0), 1.2),      # left hand
+    _mount((1, -1, 0), -1.2),    # right hand
+    _mount((0, 1, 0), 0.5),      # left foot: on the instep
+    _mount((0, 1, 0), 0.5),      # right foot
+    _mount((0, 1, 0), 0.15),     # head
+])
+
+
+@dataclass(kw_only=True)
+class HumanBody:
+    """A parametric operator. Lengths in [m]; None derives the value from `height_m`.
+
+    Attributes:
+        height_m: Stature.
+        pelvis_height_m: Pelvis tracker height when standing.
+        shoulder_height_m: Shoulder joint height when standing.
+        shoulder_half_width_m: Lateral distance of each shoulder from the body's midline.
+        arm_length_m: Shoulder to hand tracker, arm straight.
+        foot_half_spread_m: Lateral distance of each foot from the midline when standing.
+        foot_tracker_height_m: Height of the foot trackers above the floor.
+        mounts: (7, 4) tracker mounting rotations (w, x, y, z) in BODY_NAMES order.
+    """
+
+    height_m: float = 1.75
+    pelvis_height_m: float | None = None
+    shoulder_height_m: float | None = None
+    shoulder_half_width_m: float | None = None
+    arm_length_m: float | None = None
+    foot_half_spread_m: float | None = None
+    foot_tracker_height_m: float = 0.08
+    mounts: np.ndarray = field(default_factory=lambda: DEFAULT_MOUNTS.copy())
+
+    def __post_init__(self) -> None:
+        h = self.height_m
+        if not (1.0 <= h <= 2.3):
+            raise ValueError(f"height_m must be within [1.0, 2.3] m, got {h}")
+        self.pelvis_height_m = self.pelvis_height_m or 0.53 * h
+        self.shoulder_height_m = self.shoulder_height_m or 0.82 * h
+        self.shoulder_half_width_m = self.shoulder_half_width_m or 0.105 * h
+        self.arm_length_m = self.arm_length_m or 0.36 * h
+        self.foot_half_spread_m = self.foot_half_spread_m or 0.06 * h
+        if not (0.2 <= self.arm_length_m <= 1.2):
+            raise ValueError(f"arm_length_m must be within [0.2, 1.2] m, got {self.arm_length_m}")
+
+
+@dataclass(kw_only=True)
+class MotionCfg:
+    """Which motion, and its parameters.
+
+    Attributes:
+        motion: One of MOTIONS.
+        calibration_s: Time held in the calibration pose first, in [s].
+        blend_s: Time to blend from the calibration pose into the motion, in [s].
+        frequency_hz: Frequency of periodic motions (reciprocate, squat, step).
+        amplitude_m: Amplitude of the reciprocating hand motion (vertical, right hand).
+        speed_mps: Forward walking speed.
+        yaw_rate: Turning rate in [rad/s].
+        start_xy: Where the operator stands in the capture volume, in [m].
+        start_yaw: Which way the operator faces, in [rad].
+    """
+
+    motion: Motion = "reciprocate"
+    calibration_s: float = 2.0
+    blend_s: float = 1.0
+    frequency_hz: float = 0.5
+    amplitude_m: float = 0.1
+    speed_mps: float = 0.3
+    yaw_rate: float = 0.3
+    start_xy: tuple[float, float] = (0.0, 0.0)
+    start_yaw: float = 0.0
+
+    def __post_init__(self) -> None:
+        if self.motion not in MOTIONS:
+            raise ValueError(f"unknown motion {self.motion!r}; choose one of {', '.join(MOTIONS)}")
+        if not (0.01 <= self.frequency_hz <= 5.0):
+            raise ValueError(f"frequency_hz must be within [0.01, 5] Hz, got {self.frequency_hz}")
+
+
+def _smoothstep(x: float) -> float:
+    x = min(max(x, 0.0), 1.0)
+    return x * x * (3.0 - 2.0 * x)
+
+
+class SyntheticOperator:
+    """Poses of a `HumanBody` performing a `MotionCfg` at time t (seconds from the start)."""
+
+    STEP_PERIOD_S = 1.0  # a full gait cycle; each foot swings for half of it
+
+    def __init__(self, body: HumanBody | None = None, motion: MotionCfg | None = None):
+        self.body = body or HumanBody()
+        self.motion = motion or MotionCfg()
+
+    # -------------------------------------------------------------------- path of the pelvis
+    def _envelope(self, t: float) -> float:
+        m = self.motion
+        return _smoothstep((t - m.calibration_s) / m.blend_s) if m.blend_s > 0 else float(
+            t >= m.calibration_s)
+
+    def _moving_time(self, t: float) -> float:
+        """Time integral of the envelope: how far a ramped-in constant velocity has carried."""
+        m = self.motion
+        t0, tb = m.calibration_s, max(m.blend_s, 1e-9)
+        if t <= t0:
+            return 0.0
+        if t >= t0 + tb:
+            return tb / 2.0 + (t - t0 - tb)
+        x = (t - t0) / tb  # integral of 3x^2 - 2x^3 over [0, x], times tb
+        return tb * (x**3 - x**4 / 2.0)
+
+    def _path(self, t: float) -> tuple[float, float, float]:
+        """Heading-frame origin (x, y) and yaw of the walking path at time t."""
+        m = self.motion
+        speed = m.speed_mps if m.motion in ("walk", "walk_turn") else 0.0
+        rate = m.yaw_rate if m.motion in ("turn", "walk_turn") else 0.0
+        s = self._moving_time(t)
+        yaw = m.start_yaw + rate * s
+        if abs(rate) < 1e-9:
+            dx, dy = speed * s, 0.0
+        else:  # an arc of radius speed / rate
+            dx = speed / rate * (math.sin(rate * s))
+            dy = speed / rate * (1.0 - math.cos(rate * s))
+        c, si = math.cos(m.start_yaw), math.sin(m.start_yaw)
+        return m.start_xy[0] + c * dx - si * dy, m.start_xy[1] + si * dx + c * dy, yaw
+
+    def _gait(self) -> bool:
+        return self.motion.motion in ("step", "walk", "turn", "walk_turn")
+
+    def _foot(self, t: float, side: int) -> tuple[np.ndarray, float]:
+        """World position of a foot tracker and its yaw; side +1 left, -1 right."""
+        b, m = self.body, self.motion
+        lateral = side * b.foot_half_spread_m
+        if not self._gait() or t < m.calibration_s:
+            x, y, yaw = self._path(t)
+            return np.array([x - math.sin(yaw) * lateral, y + math.cos(yaw) * lateral,
+                             b.foot_tracker_height_m]), yaw
+        period = self.STEP_PERIOD_S if m.motion != "step" else 1.0 / m.frequency_hz
+        phase0 = 0.0 if side > 0 else 0.5
+        tau = (t - m.calibration_s) / period - phase0
+        cycle = math.floor(tau)
+        frac = tau - cycle
+
+        def landing(n: int) -> tuple[float, float, float]:
+            # Each swing lands where the path will be a quarter cycle after touchdown.
+            t_land = m.calibration_s + (n + phase0 + 0.5 + 0.25) * period
+            x, y, yaw = self._path(max(t_land, m.calibration_s))
+            return x - math.sin(yaw) * lateral, y + math.cos(yaw) * lateral, yaw
+
+        if frac < 0.5:  # swing from the previous landing to the next
+            start = landing(cycle - 1) if cycle >= 0 else self._stand_foot(side)
+            end = landing(cycle)
+            s = _smoothstep(frac / 0.5)
+            lift = 0.08 * math.sin(math.pi * frac / 0.5) * self._envelope(t)
+            x = start[0] + (end[0] - start[0]) * s
+            y = start[1] + (end[1] - start[1]) * s
+            yaw = start[2] + (end[2] - start[2]) * s
+            return np.array([x, y, b.foot_tracker_height_m + lift]), yaw
+        x, y, yaw = landing(cycle) if cycle >= 0 else self._stand_foot(side)
+        return np.array([x, y, b.foot_tracker_height_m]), yaw
+
+    def _stand_foot(self, side: int) -> tuple[float, float, float]:
+        x, y, yaw = self._path(0.0)
+        lateral = side * self.body.foot_half_spread_m
+        return x - math.sin(yaw) * lateral, y + math.cos(yaw) * lateral, yaw
+
+    # -------------------------------------------------------------------- the whole body
+    def body_poses(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """Segment poses without tracker mountings: positions (7, 3), quats (7, 4), BODY_NAMES."""
+        b, m = self.body, self.motion
+        e = self._envelope(t)
+        w = 2.0 * math.pi * m.frequency_hz
+        tm = max(t - m.calibration_s, 0.0)
+        x, y, yaw = self._path(t)
+        left_foot, left_yaw = self._foot(t, +1)
+        right_foot, right_yaw = self._foot(t, -1)
+
+        pelvis_h = b.pelvis_height_m
+        lean = 0.0
+        sway = 0.0
+        if m.motion == "squat":
+            depth = 0.5 * (1.0 - math.cos(w * tm)) * 0.2 * b.height_m / 1.75
+            pelvis_h -= e * depth
+            lean = e * 0.6 * depth
+        if self._gait():
+            # The pelvis sits over the feet; it sways towards the stance foot.
+            mid = 0.5 * (left_foot[:2] + right_foot[:2])
+            x, y = 0.5 * (x + mid[0]), 0.5 * (y + mid[1])
+            sway = 0.02 * e * math.sin(w * tm if m.motion == "step" else
+                                       2 * math.pi * tm / self.STEP_PERIOD_S)
+        heading = quat_from_yaw(yaw)
+        rot = np.array([[math.cos(yaw), -math.sin(yaw), 0.0], [math.sin(yaw), math.cos(yaw), 0.0],
+                        [0.0, 0.0, 1.0]])
+        pelvis = np.array([x, y, pelvis_h]) + rot @ np.array([0.0, sway, 0.0])
+
+        torso_q = quat_mul(heading, quat_from_axis_angle(np.array([0.0, 1.0, 0.0]), lean))
+        up = np.array([math.sin(lean), 0.0, math.cos(lean)])
+        chest = pelvis + rot @ (np.array([0.10, 0.0, 0.0]) + up * (0.72 - 0.53) * b.height_m)
+        head = pelvis + rot @ (np.array([0.08, 0.0, 0.0]) + up * (0.93 - 0.53) * b.height_m)
+        shoulder_z = b.shoulder_height_m - b.pelvis_height_m
+        shoulders = [pelvis + rot @ (up * shoulder_z + np.array([0.0, s * b.shoulder_half_width_m,
+                                                                  0.0])) for s in (+1, -1)]
+
+        hands = []
+        for side, shoulder in zip((+1, -1), shoulders, strict=True):
+            offset = np.array([b.arm_length_m, 0.0, 0.0])
+            if m.motion == "reciprocate" and side < 0:
+                offset = offset + np.array([0.0, 0.0, e * m.amplitude_m * math.sin(w * tm)])
+            elif m.motion == "reach":
+                f = (0.23, 0.31) if side > 0 else (0.27, 0.19)
+                offset = offset + e * np.array([
+                    -0.12 * (1 - math.cos(2 * math.pi * f[0] * tm)),
+                    side * 0.08 * math.sin(2 * math.pi * f[1] * tm),
+                    0.10 * math.sin(2 * math.pi * f[0] * tm + side)])
+            hands.append(shoulder + rot @ offset)
+
+        positions = np.stack([pelvis, chest, hands[0], hands[1], left_foot, right_foot, head])
+        quats = np.stack([heading, torso_q, heading, heading, quat_from_yaw(left_yaw),
+                          quat_from_yaw(right_yaw), torso_q])
+        return positions, quats
+
+    def tracker_poses(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """What trackers report: positions (7, 3) [m], quats (7, 4) with the mountings applied."""
+        positions, quats = self.body_poses(t)
+        return positions, quat_mul(quats, self.body.mounts)
+
+    def link_poses(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """The six tracked links only: positions (6, 3), quats (6, 4)."""
+        positions, quats = self.tracker_poses(t)
+        return positions[:6], quats[:6]

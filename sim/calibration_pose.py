@@ -1,0 +1,36 @@
+"""The robot's side of the one-shot calibration: its link poses in the calibration pose.
+
+Computed by forward kinematics of the model in `g1.CALIBRATION_POSE`, standing with the feet on
+the floor and the pelvis above the origin, so every robot constant of the mapping (pelvis height,
+pelvis-to-torso offset, shoulders, arm lengths, standing feet) comes from the model.
+"""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+
+from controller.calibration import RobotCalibrationPose
+from sim import g1
+from sim.model import G1ModelCfg, build_g1_model
+
+
+def calibration_link_poses(model: mujoco.MjModel | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Link positions (6, 3) [m] and quats (6, 4) of the G1 in its calibration keyframe.
+
+    Args:
+        model: A G1 model with a free base and the "calibration" keyframe; built if None.
+    """
+    if model is None:
+        model = build_g1_model(G1ModelCfg(base_mode="free", floor=False))
+    data = mujoco.MjData(model)
+    mujoco.mj_resetDataKeyframe(model, data, model.key("calibration").id)
+    mujoco.mj_kinematics(model, data)
+    ids = [model.body(name).id for name in g1.TRACKED_BODIES]
+    return data.xpos[ids].copy(), data.xquat[ids].copy()
+
+
+def robot_calibration_pose(model: mujoco.MjModel | None = None) -> RobotCalibrationPose:
+    """The mapping's robot constants for the G1, from its kinematics."""
+    positions, quats = calibration_link_poses(model)
+    return RobotCalibrationPose(positions=positions, quats=quats)

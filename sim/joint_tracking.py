@@ -1,0 +1,129 @@
+"""One joint of the fixed-base G1 tracking a sine under the feedforward PD law.
+
+This is the paper's low-level experiment (Sec. VI-B): a sine target on one joint while every
+other joint holds its pose under its own PD, gravity compensated from the model (at ω_n = 10 the
+gains are soft enough that gravity alone would shift the delay by tens of milliseconds).
+
+Two target modes: "continuous" updates the target every physics step; "zoh" samples it at the
+policy period and holds it, with the feedforward velocity the backward difference of consecutive
+held targets, as the real-time loop does.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+
+from controller.gains import gains_from_impedance
+from controller.pd import pd_torque
+from sim.model import G1ModelCfg
+from sim.simulation import G1Sim
+
+TargetMode = Literal["continuous", "zoh"]
+
+
+@dataclass(kw_only=True)
+class SineTrackingCfg:
+    """Attributes:
+    joint: The joint under test.
+    omega: Target frequency in [rad/s] (the paper: 3.14).
+    amplitude: Target amplitude in [rad].
+    omega_n: Closed-loop natural frequency in [rad/s].
+    zeta: Damping ratio.
+    eta: Velocity feedforward ratio of the joint under test.
+    mode: "continuous" or "zoh".
+    policy_period_s: Hold period of "zoh" targets in [s].
+    duration_s: Simulated time in [s].
+    timestep: Physics step in [s].
+    pose: Keyframe the robot starts in and holds ("stand" or "calibration").
+    gravity_compensation: Add the model's gravity torque on every joint.
+    """
+
+    joint: str = "left_elbow_joint"
+    omega: float = 3.14
+    amplitude: float = 0.2
+    omega_n: float = 10.0
+    zeta: float = 1.0
+    eta: float = 0.0
+    mode: TargetMode = "continuous"
+    policy_period_s: float = 0.02
+    duration_s: float = 12.0
+    timestep: float = 0.001
+    pose: str = "stand"
+    gravity_compensation: bool = True
+
+    def __post_init__(self) -> None:
+        if self.mode not in ("continuous", "zoh"):
+            raise ValueError(f"mode must be 'continuous' or 'zoh', got {self.mode!r}")
+
+
+@dataclass(frozen=True)
+class SineTrackingResult:
+    """Sampled every physics step.
+
+    Attributes:
+        time_s: (n,) simulated time.
+        reference: (n,) the continuous sine A sin(ω t) around the pose, [rad].
+        target: (n,) the target the PD law saw (held in "zoh" mode), [rad].
+        position: (n,) the joint's angle, [rad].
+        velocity: (n,) the joint's velocity, [rad/s].
+        target_velocity: (n,) the feedforward velocity the PD law saw, [rad/s].
+        inertia: Effective inertia the gains were computed from, [kg m^2].
+    """
+
+    time_s: np.ndarray
+    reference: np.ndarray
+    target: np.ndarray
+    position: np.ndarray
+    velocity: np.ndarray
+    target_velocity: np.ndarray
+    inertia: float
+
+
+def track_sine(cfg: SineTrackingCfg, inertia: np.ndarray | None = None,
+               sim: G1Sim | None = None) -> SineTrackingResult:
+    """Run the experiment.
+
+    Args:
+        cfg: What to run.
+        inertia: (29,) effective inertias [kg m^2] for the gains; the joint-space inertia matrix
+            diagonal at the pose (armature included) if None.
+        sim: A fixed-base G1Sim to reuse; built if None.
+    """
+    if sim is None:
+        sim = G1Sim(G1ModelCfg(base_mode="fixed", floor=False, timestep=cfg.timestep))
+    sim.reset(cfg.pose)
+    i = sim.joint_index(cfg.joint)
+    if inertia is None:
+        inertia = sim.joint_inertia_diagonal()
+    kp, kd = gains_from_impedance(np.asarray(inertia, float), cfg.omega_n, cfg.zeta)
+    eta = np.zeros(29)
+    eta[i] = cfg.eta
+    hold = sim.q
+    q_target = hold.copy()
+    qd_target = np.zeros(29)
+    dt = sim.timestep
+    steps = round(cfg.duration_s / dt)
+    hold_steps = max(1, round(cfg.policy_period_s / dt)) if cfg.mode == "zoh" else 1
+    update_period = hold_steps * dt
+
+    qpos_adr, dof_adr = sim.qpos_address[i], sim.dof_address[i]
+    out = np.empty((6, steps))
+    previous = hold[i]
+    for k in range(steps):
+        t = k * dt
+        reference = hold[i] + cfg.amplitude * np.sin(cfg.omega * t)
+        if k % hold_steps == 0:
+            q_target[i] = reference
+            # Backward difference of consecutive targets over their update period.
+            qd_target[i] = (reference - previous) / update_period if k else 0.0
+            previous = reference
+        torque = pd_torque(sim.q, sim.qd, q_target, qd_target, kp, kd, eta, sim.effort_limit)
+        if cfg.gravity_compensation:
+            torque += sim.gravity_torque()
+        out[:, k] = (t, reference, q_target[i], sim.data.qpos[qpos_adr],
+                     sim.data.qvel[dof_adr], qd_target[i])
+        sim.step(torque)
+    return SineTrackingResult(*out, inertia=float(inertia[i]))

@@ -1,0 +1,42 @@
+"""The command line's first jobs: the standing simulation and the mapping benchmark."""
+
+from __future__ import annotations
+
+import io
+import json
+
+import numpy as np
+
+from server.bench_mapping import run_mapping_benchmark
+from server.cli import main
+from server.stand import StandCfg, run_stand
+
+
+def test_stand_holds_the_free_base_robot_up_and_prints_once_a_second():
+    out = io.StringIO()
+    summary = run_stand(StandCfg(duration_s=2.0, realtime=False), out=out)
+    lines = [line for line in out.getvalue().splitlines() if line.startswith("t ")]
+    assert len(lines) == 2
+    assert summary["pelvis_height_m"] > 0.75 and summary["pelvis_drift_m"] < 0.05
+
+
+def test_mapping_benchmark_writes_the_promised_json(tmp_path):
+    path = tmp_path / "bench.json"
+    assert main(["bench", "mapping", "--frames", "40", "--json", str(path)]) == 0
+    result = json.loads(path.read_text())
+    for key in ("mapping_us_median", "mapping_us_p99", "ik_us_median", "ik_us_p99", "speedup",
+                "frames"):
+        assert np.isfinite(result[key]), key
+    assert result["frames"] == 40
+    assert result["speedup"] == result["ik_us_median"] / result["mapping_us_median"]
+
+
+def test_user_errors_are_one_line_messages_not_tracebacks(capsys):
+    assert main(["bench", "mapping", "--frames", "3", "--json", "-"]) == 2
+    err = capsys.readouterr().err
+    assert "frames must be at least 10" in err and "Traceback" not in err
+
+
+def test_benchmark_maps_exactly_the_frames_it_times():
+    result = run_mapping_benchmark(frames=20, progress=False)
+    assert result["frames"] == 20 and result["ik_iterations"] == 3
