@@ -1,0 +1,535 @@
+"""The real-time loop: it owns the simulation and runs mapping → policy → feedforward PD → MuJoCo.
+
+One thread runs it. Every policy tick (default 50 Hz) it drains the command queue, takes the
+active source's newest valid frame, maps it, runs the policy, installs the new joint targets, and
+steps the physics `decimation` times with the PD law (plus gravity torque where the policy asks)
+every step. Then it publishes an immutable Snapshot and hands a TickRecord to listeners.
+
+Two clocks. Real time paces ticks on absolute deadlines (`start + k·Δt`), counts ticks that end
+after their next deadline, and re-anchors after a stall longer than `max_catchup_s` (counted)
+instead of racing to catch up. Lock-step (`realtime=False`) runs on simulated time as fast as the
+CPU allows: the loop pumps its own stream (synthetic or replay) up to the tick's time through the
+same encode → decode → validate path as zenoh, so results are deterministic.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from concurrent.futures import Future
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from controller.calibration import MappingCalibration, calibrate
+from controller.errors import CalibrationError, DelayEstimationError
+from controller.mapping import CartesianMapping
+from controller.pd import pd_torque
+from controller.tracking import link_errors
+from policies.base import Policy, PolicyInput, RobotState
+from server import commands as cmd
+from server.calibrations import CalibrationStore
+from server.errors import CommandRejected
+from server.frames import PoseFrame
+from server.latency import LatencyTracker
+from server.policy_registry import make_policy, policy_base_mode
+from server.safety import SafetyCfg, SafetyMonitor
+from server.snapshot import Snapshot
+from server.tick import TickRecord
+from server.timing import STAGES, StageTimes
+from server.tuning import JointGains, Tuning, updated
+from sim import g1
+from sim.calibration_pose import robot_calibration_pose
+from sim.model import G1ModelCfg
+from sim.simulation import G1Sim
+
+
+@dataclass(kw_only=True)
+class LoopCfg:
+    """Attributes:
+    timestep: Physics step dt_sim [s]; the PD law runs every step.
+    policy_hz: Policy rate [Hz]; the decimation is 1 / (policy_hz · timestep).
+    policy: "ik", "loco-ik" or "checkpoint:PATH".
+    base_mode: Override the policy's base mode ("free", "fixed", "harness").
+    source: The operator source whose frames drive the robot.
+    omega_n, zeta: Natural frequency [rad/s] and damping ratio of the gains.
+    eta: Feedforward ratio of the directly driven joints (all groups).
+    eta_indirect: Feedforward ratio of the indirect drives (0 as in the paper).
+    gravity_compensation: Add the model's gravity torque where the policy asks for it.
+    realtime: Pace on the wall clock; False is lock-step.
+    auto_calibrate_after_s: Calibrate this long after the source's first frame (the operator
+        starts in the calibration pose); None waits for a Calibrate command.
+    max_catchup_s: A real-time stall longer than this re-anchors the clock.
+    latency_window_s: Window of the rolling latency estimates [s].
+    safety: Stale-stream handling.
+    """
+
+    timestep: float = 0.001
+    policy_hz: float = 50.0
+    policy: str = "ik"
+    base_mode: str | None = None
+    source: str = "synthetic"
+    omega_n: float = 10.0
+    zeta: float = 1.0
+    eta: float = 0.9
+    eta_indirect: float = 0.0
+    gravity_compensation: bool = True
+    realtime: bool = True
+    auto_calibrate_after_s: float | None = 1.0
+    max_catchup_s: float = 0.25
+    latency_window_s: float = 10.0
+    safety: SafetyCfg = field(default_factory=SafetyCfg)
+
+    @property
+    def decimation(self) -> int:
+        return max(1, round(1.0 / (self.policy_hz * self.timestep)))
+
+    @property
+    def policy_period_s(self) -> float:
+        return self.decimation * self.timestep
+
+
+TickListener = Callable[[TickRecord], None]
+
+
+class TeleopLoop:
+    """Args:
+    cfg: Loop configuration.
+    store: The FrameStore that ingestion fills (zenoh) or the loop pumps (lock-step).
+    stream: Lock-step source: an object with `payloads_until(t_s)`; None in real time.
+    calibrations: Where calibrations are saved and loaded.
+    inertia: (29,) effective inertias for the gains; the standing pose's mass-matrix diagonal
+        if None.
+    """
+
+    def __init__(self, cfg: LoopCfg, store, stream=None,
+                 calibrations: CalibrationStore | None = None,
+                 inertia: np.ndarray | None = None):
+        self.cfg = cfg
+        self.store = store
+        self.stream = stream
+        self.calibrations = calibrations
+        self.commands = cmd.CommandQueue()
+        self.listeners: list[TickListener] = []
+        self.source = cfg.source
+        self.timing = StageTimes()
+        self.tuning = updated(Tuning(policy_period_s=cfg.policy_period_s), omega_n=cfg.omega_n,
+                              zeta=cfg.zeta, eta=cfg.eta, eta_indirect=cfg.eta_indirect)
+        self.safety = SafetyMonitor(cfg.safety)
+        self.calibration: MappingCalibration | None = None
+        self.calibration_name: str | None = None
+        self.calibration_error = ""
+        self._mapping: CartesianMapping | None = None
+        self._inertia = inertia
+        self.ticks = 0
+        self.calibrated_at_s: float | None = None
+        self.pelvis_height_min_m = float("inf")
+        self.deadline_misses = 0
+        self.stalls = 0
+        self._anchor_ns = time.monotonic_ns() if cfg.realtime else 0
+        self._build(cfg.policy)
+        self._snapshot = self._make_snapshot(None, None, None)
+
+    # ------------------------------------------------------------------ construction
+    def _build(self, policy_name: str) -> None:
+        """(Re)build the simulation and policy for `policy_name`; the robot starts standing."""
+        base_mode = self.cfg.base_mode or policy_base_mode(policy_name)
+        self.sim = G1Sim(G1ModelCfg(base_mode=base_mode, timestep=self.cfg.timestep))
+        self.base_mode = base_mode
+        self.robot_pose = robot_calibration_pose()
+        self.policy: Policy = make_policy(policy_name, self.sim)
+        self.default_pose = self.sim.pose_vector(g1.STANDING_POSE)
+        self._stand_pelvis = self.sim.pelvis_pose()
+        inertia = self._inertia if self._inertia is not None else _standing_inertia()
+        self.gains = JointGains(self.sim.joint_names, inertia)
+        self.gains.own(self.policy.gains, self.policy.gain_mask)
+        self._kp, self._kd, self._eta = self.gains.compute(self.tuning)
+        self._q_target = self.default_pose.copy()
+        self._qd_target = np.zeros(29)
+        self._gravity_mask = np.ones(29, bool)
+        arms = np.array([g1.joint_group(n) == "arms" for n in self.sim.joint_names])
+        self.latency = LatencyTracker(arms, tick_hz=self.cfg.policy_hz)
+        self._tracking_sum = np.zeros((3, 6))
+        self._tracking_count = 0
+        self._recent_errors: list[np.ndarray] = []
+        self._last_seq: tuple[str, int] | None = None
+        self._first_capture_ns: int | None = None
+        self._latest_estimates: dict[str, float | None] = {"e2e_ms": None,
+                                                            "control_delay_ms": None}
+        self.policy.reset(self._robot_state(), self.default_pose)
+        self._policy_name = policy_name
+
+    # ------------------------------------------------------------------ public API
+    def submit(self, command: cmd.Command) -> Future:
+        """Enqueue a command; the Future resolves when a tick has applied or refused it."""
+        return self.commands.submit(command)
+
+    @property
+    def snapshot(self) -> Snapshot:
+        return self._snapshot
+
+    def clock_ns(self) -> int:
+        """The loop's clock: monotonic ns in real time, simulated ns in lock-step."""
+        if self.cfg.realtime:
+            return time.monotonic_ns()
+        return round(self.sim.time * 1e9)
+
+    def sim_time_to_clock_ns(self, time_s: float) -> int:
+        return self._anchor_ns + round(time_s * 1e9)
+
+    def run_lockstep(self, duration_s: float, progress: Callable[[float], None] | None = None
+                     ) -> None:
+        """Run `duration_s` of simulated time as fast as possible."""
+        ticks = round(duration_s / self.cfg.policy_period_s)
+        for k in range(ticks):
+            self.tick()
+            if progress is not None and k % 50 == 0:
+                progress(self.sim.time)
+
+    def run_realtime(self, should_stop: Callable[[], bool]) -> None:
+        """Tick on absolute deadlines until `should_stop()`."""
+        period_ns = round(self.cfg.policy_period_s * 1e9)
+        k = 0
+        self._anchor_ns = time.monotonic_ns() - round(self.sim.time * 1e9)
+        start = time.monotonic_ns()
+        self._wall_start = start
+        while not should_stop():
+            deadline = start + k * period_ns
+            now = time.monotonic_ns()
+            if now < deadline:
+                time.sleep((deadline - now) * 1e-9)
+            elif now - deadline > self.cfg.max_catchup_s * 1e9:
+                # A stall: re-anchor rather than replay the lost time in a burst.
+                self.stalls += 1
+                start = now - k * period_ns
+                self._anchor_ns = now - round(self.sim.time * 1e9)
+            self.tick()
+            k += 1
+            if time.monotonic_ns() > start + k * period_ns:
+                self.deadline_misses += 1
+
+    # ------------------------------------------------------------------ one tick
+    def tick(self) -> None:
+        stage = dict.fromkeys(STAGES, float("nan"))
+        t = self.sim.time
+        now_ns = self.sim_time_to_clock_ns(t) if not self.cfg.realtime else time.monotonic_ns()
+        self._apply_commands()
+        self._pump_stream(t)
+        frame = self.store.latest(self.source)
+        fresh = frame is not None and (
+            now_ns - frame.receive_ns <= self.cfg.safety.stale_after_s * 1e9)
+        if frame is not None and self._first_capture_ns is None:
+            self._first_capture_ns = frame.capture_ns
+        self._maybe_auto_calibrate(frame)
+        state = self.safety.update(t, fresh, self._mapping is not None)
+        new_frame = frame is not None and (frame.source, frame.seq) != self._last_seq
+        if new_frame:
+            self._last_seq = (frame.source, frame.seq)
+            stage["ingest_wait"] = (now_ns - frame.receive_ns) * 1e-6
+            self.timing.add("ingest_wait", now_ns - frame.receive_ns)
+
+        robot = self._robot_state()
+        targets = None
+        observation = None
+        if state == "running" and frame is not None:
+            start = time.perf_counter_ns()
+            targets = self._mapping(frame.positions, frame.quats)
+            stage["mapping"] = self._timed("mapping", start)
+            if self.cfg.realtime and new_frame:
+                self.latency.add_operator(frame.receive_ns * 1e-9, targets[0])
+            start = time.perf_counter_ns()
+            observation = self.policy.observe(PolicyInput(
+                state=robot, target_positions=targets[0], target_quats=targets[1],
+                policy_period_s=self.cfg.policy_period_s))
+            stage["observation"] = self._timed("observation", start)
+            start = time.perf_counter_ns()
+            output = self.policy.act(observation)
+            stage["policy"] = self._timed("policy", start)
+            start = time.perf_counter_ns()
+            self._install(output.joint_targets, output.harness_target,
+                          output.gravity_compensation)
+            first_torque = self._physics_step()
+            stage["pd_apply"] = self._timed("pd_apply", start)
+            steps_left = self.cfg.decimation - 1
+        else:
+            self._install_safe(state, t)
+            first_torque = None
+            steps_left = self.cfg.decimation
+        torque = first_torque
+        for _ in range(steps_left):
+            torque = self._physics_step()
+
+        errors = None
+        if targets is not None:
+            errors = np.stack(link_errors(robot.link_positions, robot.link_quats, *targets))
+            self._tracking_sum += errors
+            self._tracking_count += 1
+            self._recent_errors.append(errors)
+            del self._recent_errors[:-250]
+        after = self.sim.link_poses()
+        self.pelvis_height_min_m = min(self.pelvis_height_min_m, float(after[0][0, 2]))
+        self.latency.add_robot(
+            (self.sim_time_to_clock_ns(self.sim.time) * 1e-9), after[0], self._q_target,
+            self.sim.q)
+        self.ticks += 1
+        record = TickRecord(
+            tick=self.ticks, time_s=t, wall_ns=now_ns, frame=frame if new_frame else None,
+            target_positions=None if targets is None else targets[0],
+            target_quats=None if targets is None else targets[1],
+            observation=observation if isinstance(observation, np.ndarray) else None,
+            action=self._q_target.copy(), target_velocity=self._qd_target.copy(), q=robot.q,
+            qd=robot.qd, torque=np.zeros(29) if torque is None else torque, kp=self._kp,
+            kd=self._kd, eta=self._eta, link_positions=robot.link_positions,
+            link_quats=robot.link_quats, pelvis_linear_velocity=robot.pelvis_linear_velocity,
+            pelvis_angular_velocity=robot.pelvis_angular_velocity, stage_ms=stage, errors=errors,
+            safety=state)
+        for listener in self.listeners:
+            listener(record)
+        if self.ticks % 100 == 0:
+            self._refresh_estimates()
+        self._snapshot = self._make_snapshot(frame, targets, torque)
+
+    def _timed(self, stage: str, start_ns: int) -> float:
+        elapsed = time.perf_counter_ns() - start_ns
+        self.timing.add(stage, elapsed)
+        return elapsed * 1e-6
+
+    def _pump_stream(self, t: float) -> None:
+        """Lock-step: feed the stream's messages up to time t through the normal decode path."""
+        if self.stream is None:
+            return
+        for capture_ns, payload in self.stream.payloads_until(t):
+            frame = self.store.receive(payload, receive_ns=capture_ns)
+            if frame is not None and frame.source == self.source and self._mapping is not None:
+                self.latency.add_operator(capture_ns * 1e-9,
+                                          self._mapping(frame.positions, frame.quats)[0])
+
+    def _maybe_auto_calibrate(self, frame: PoseFrame | None) -> None:
+        after = self.cfg.auto_calibrate_after_s
+        if (after is None or self.calibration is not None or frame is None
+                or self._first_capture_ns is None):
+            return
+        if (frame.capture_ns - self._first_capture_ns) * 1e-9 < after:
+            return
+        try:
+            self._set_calibration(calibrate(frame.positions, frame.quats, self.robot_pose), None)
+        except CalibrationError as exc:
+            self.calibration_error = str(exc)
+            self._first_capture_ns = frame.capture_ns  # try again `after` seconds later
+
+    # ------------------------------------------------------------------ targets and physics
+    def _install(self, joint_targets: np.ndarray, harness, gravity_mask) -> None:
+        previous = self._q_target
+        self._q_target = np.asarray(joint_targets, float).copy()
+        # Backward difference of consecutive targets over the policy period (it lags ~Δt/2).
+        self._qd_target = (self._q_target - previous) / self.cfg.policy_period_s
+        if harness is not None and self.base_mode == "harness":
+            self.sim.set_harness_target(*harness)
+        self._gravity_mask = (np.ones(29, bool) if gravity_mask is None
+                              else np.asarray(gravity_mask, bool))
+        self._kd_scale = 1.0
+
+    def _install_safe(self, state: str, t: float) -> None:
+        self._qd_target = np.zeros(29)
+        self._kd_scale = 1.0
+        if state == "waiting":
+            self._q_target = self.default_pose.copy()
+            if self.base_mode == "harness":
+                self.sim.set_harness_target(*self._stand_pelvis)
+        elif state == "damped":
+            if not hasattr(self, "_frozen") or self._frozen is None:
+                self._frozen = self._q_target.copy()
+            blend = self.safety.damped_blend(t)
+            self._q_target = (1 - blend) * self._frozen + blend * self.default_pose
+            self._kd_scale = self.cfg.safety.damping_scale
+            return
+        self._frozen = None
+
+    def _physics_step(self) -> np.ndarray:
+        sim = self.sim
+        eta = self._eta if self.safety.state == "running" else 0.0
+        torque = pd_torque(sim.q, sim.qd, self._q_target, self._qd_target, self._kp,
+                           self._kd * self._kd_scale, eta, sim.effort_limit)
+        if self.cfg.gravity_compensation:
+            torque = torque + np.where(self._gravity_mask, sim.gravity_torque(), 0.0)
+        sim.step(torque)
+        return np.clip(torque, -sim.effort_limit, sim.effort_limit)
+
+    def _robot_state(self) -> RobotState:
+        sim = self.sim
+        pelvis_position, pelvis_quat = sim.pelvis_pose()
+        linear, angular = sim.pelvis_velocity()
+        positions, quats = sim.link_poses()
+        return RobotState(time_s=sim.time, q=sim.q, qd=sim.qd, pelvis_position=pelvis_position,
+                          pelvis_quat=pelvis_quat, pelvis_linear_velocity=linear,
+                          pelvis_angular_velocity=angular, link_positions=positions,
+                          link_quats=quats)
+
+    # ------------------------------------------------------------------ commands
+    def _apply_commands(self) -> None:
+        for pending in self.commands.drain():
+            try:
+                result = self._apply(pending.command)
+            except (CommandRejected, CalibrationError) as exc:
+                cmd.resolve(pending.future, error=CommandRejected(str(exc)))
+            except Exception as exc:  # noqa: BLE001 - no command may kill the loop
+                cmd.resolve(pending.future, error=CommandRejected(
+                    f"{type(pending.command).__name__} failed: {type(exc).__name__}: {exc}"))
+            else:
+                cmd.resolve(pending.future, result)
+
+    def _apply(self, command: cmd.Command):
+        if isinstance(command, cmd.SetTuning):
+            fields = {k: v for k, v in vars(command).items() if v is not None}
+            self.tuning = updated(self.tuning, **fields)
+            self._kp, self._kd, self._eta = self.gains.compute(self.tuning)
+            return self.tuning.as_dict()
+        if isinstance(command, cmd.Calibrate):
+            frame = self.store.latest(self.source)
+            if frame is None:
+                raise CommandRejected(f"no frames from source {self.source!r}: is the streamer "
+                                      "running and mapped to all six links?")
+            calibration = calibrate(frame.positions, frame.quats, self.robot_pose)
+            self._set_calibration(calibration, command.operator)
+            return calibration_summary(calibration)
+        if isinstance(command, cmd.SaveCalibration):
+            if self.calibration is None:
+                raise CommandRejected("nothing to save: calibrate first")
+            path = self._store().save(command.name, self.calibration)
+            self.calibration_name = command.name
+            return {"saved": str(path)}
+        if isinstance(command, cmd.LoadCalibration):
+            calibration = self._store().load(command.name)
+            self._set_calibration(calibration, command.name)
+            return calibration_summary(calibration)
+        if isinstance(command, cmd.SetSource):
+            if command.source not in self.known_sources():
+                known = ", ".join(self.known_sources()) or "none seen yet"
+                raise CommandRejected(f"unknown source {command.source!r} (seen: {known})")
+            self.source = command.source
+            self._last_seq = None
+            self._first_capture_ns = None
+            return {"source": self.source}
+        if isinstance(command, cmd.SetPolicy):
+            policy_base_mode(command.policy)  # validates the name first
+            self._build(command.policy)
+            return {"policy": self.policy.name, "base_mode": self.base_mode}
+        if isinstance(command, cmd.Resume):
+            frame = self.store.latest(self.source)
+            fresh = frame is not None and (
+                self.clock_ns() - frame.receive_ns <= self.cfg.safety.stale_after_s * 1e9)
+            self.safety.resume(fresh, self._mapping is not None)
+            self.policy.reset(self._robot_state(), self.default_pose)
+            return {"safety": self.safety.state}
+        if isinstance(command, cmd.SetMotion) and hasattr(self.stream, "set_motion"):
+            self.stream.set_motion(command.motion)
+            return {"motion": command.motion}
+        raise CommandRejected(f"{type(command).__name__} is not supported by this server")
+
+    def _store(self) -> CalibrationStore:
+        if self.calibrations is None:
+            raise CommandRejected("this server has no calibration folder")
+        return self.calibrations
+
+    def _set_calibration(self, calibration: MappingCalibration, name: str | None) -> None:
+        self.calibration = calibration
+        self.calibration_name = name
+        self.calibration_error = ""
+        self._mapping = CartesianMapping(calibration)
+        self.calibrated_at_s = self.sim.time
+        self.latency.clear()
+        self.safety.recalibrated()
+
+    def known_sources(self) -> list[str]:
+        sources = set(self.store.sources())
+        if self.stream is not None:
+            sources.add(getattr(self.stream, "source", self.source))
+        return sorted(sources)
+
+    # ------------------------------------------------------------------ estimates and state
+    def _refresh_estimates(self) -> None:
+        window = self.cfg.latency_window_s
+        for key, estimate in (("e2e_ms", self.latency.end_to_end_s),
+                              ("control_delay_ms", self.latency.control_delay_s)):
+            try:
+                self._latest_estimates[key] = 1e3 * estimate(window)
+            except DelayEstimationError:
+                self._latest_estimates[key] = None
+
+    def tracking_means(self, recent: bool = False) -> dict[str, float] | None:
+        """Mean E_pos, E_l_pos, E_l_rot over the run (or the last 5 s)."""
+        if recent:
+            if not self._recent_errors:
+                return None
+            errors = np.mean(self._recent_errors, axis=0)
+        elif self._tracking_count:
+            errors = self._tracking_sum / self._tracking_count
+        else:
+            return None
+        # The pelvis is excluded from the local means (it is their frame).
+        return {"E_pos": float(errors[0].mean()), "E_l_pos": float(errors[1, 1:].mean()),
+                "E_l_rot": float(errors[2, 1:].mean())}
+
+    def tracking_by_link(self) -> dict[str, dict[str, float]] | None:
+        if not self._tracking_count:
+            return None
+        from controller.links import LINK_NAMES
+
+        errors = self._tracking_sum / self._tracking_count
+        return {name: {"E_pos": float(errors[0, i]), "E_l_pos": float(errors[1, i]),
+                       "E_l_rot": float(errors[2, i])} for i, name in enumerate(LINK_NAMES)}
+
+    def status(self) -> dict:
+        wall = getattr(self, "_wall_start", None)
+        rtf = None
+        if wall is not None and self.cfg.realtime:
+            rtf = self.sim.time / max((time.monotonic_ns() - wall) * 1e-9, 1e-9)
+        return {
+            "policy": self.policy.name, "base_mode": self.base_mode, "source": self.source,
+            "sources": self.known_sources(), "realtime": self.cfg.realtime,
+            "calibrated": self._mapping is not None, "calibration_name": self.calibration_name,
+            "calibration_error": self.calibration_error,
+            "calibration": (calibration_summary(self.calibration)
+                            if self.calibration is not None else None),
+            "tuning": self.tuning.as_dict(), "ticks": self.ticks,
+            "deadline_misses": self.deadline_misses, "stalls": self.stalls, "rtf": rtf,
+            "timestep": self.cfg.timestep, "policy_hz": self.cfg.policy_hz,
+            "latency": dict(self._latest_estimates), "tracking": self.tracking_means(True),
+            "holds": self.safety.holds,
+        }
+
+    def _make_snapshot(self, frame, targets, torque) -> Snapshot:
+        sim = self.sim
+        positions, quats = sim.link_poses()
+        status = self.status() if self.ticks % 10 == 0 or self.ticks < 2 else {
+            **self._snapshot.status, "ticks": self.ticks}
+        return Snapshot(
+            tick=self.ticks, time_s=sim.time, qpos=sim.data.qpos.copy(), q=sim.q, qd=sim.qd,
+            q_target=self._q_target.copy(),
+            torque=np.zeros(29) if torque is None else torque, link_positions=positions,
+            link_quats=quats,
+            target_positions=None if targets is None else targets[0],
+            target_quats=None if targets is None else targets[1],
+            operator_positions=None if frame is None else frame.positions,
+            operator_quats=None if frame is None else frame.quats,
+            safety=self.safety.state, safety_reason=self.safety.reason, status=status)
+
+
+def calibration_summary(calibration: MappingCalibration) -> dict:
+    """Anthropometrics and scales of a calibration, for the console and API."""
+    data = calibration.to_dict()
+    keep = ("human_pelvis_height", "robot_pelvis_height", "scale", "human_arm_lengths",
+            "robot_arm_lengths", "human_shoulders", "robot_shoulders", "heading", "origin")
+    return {k: data[k] for k in keep if k in data}
+
+
+_STANDING_INERTIA: np.ndarray | None = None
+
+
+def _standing_inertia() -> np.ndarray:
+    """Mass-matrix diagonal of the fixed-base G1 in the standing pose (cached)."""
+    global _STANDING_INERTIA
+    if _STANDING_INERTIA is None:
+        sim = G1Sim(G1ModelCfg(base_mode="fixed", floor=False))
+        _STANDING_INERTIA = sim.joint_inertia_diagonal()
+    return _STANDING_INERTIA.copy()
