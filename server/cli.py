@@ -7,11 +7,13 @@ import sys
 from collections.abc import Callable, Sequence
 
 from controller.errors import ControllerError
+from server.errors import ServerError
+from server.serve_cli import add_serve
 from sim.errors import SimError
 
 # Errors whose message is written for the user: print it, no traceback.
-_USER_ERRORS: tuple[type[BaseException], ...] = (ControllerError, SimError, ValueError,
-                                                 FileNotFoundError)
+_USER_ERRORS: tuple[type[BaseException], ...] = (ControllerError, SimError, ServerError,
+                                                 ValueError, FileNotFoundError)
 
 
 def _add_stand(commands: argparse._SubParsersAction) -> None:
@@ -50,7 +52,8 @@ def _add_bench(commands: argparse._SubParsersAction) -> None:
     m.set_defaults(run=run)
 
 
-_COMMANDS: tuple[Callable[[argparse._SubParsersAction], None], ...] = (_add_stand, _add_bench)
+_COMMANDS: tuple[Callable[[argparse._SubParsersAction], None], ...] = (
+    add_serve, _add_stand, _add_bench)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -55,6 +55,7 @@ class HeadlessCfg:
     zenoh: ZenohCfg = field(default_factory=ZenohCfg)
     settle_s: float = 2.0
     wait_for_source_s: float = 30.0
+    calibration_file: str | None = None
 
 
 def _stream_for(cfg: HeadlessCfg):
@@ -81,6 +82,8 @@ def run_headless(cfg: HeadlessCfg, progress: bool = True) -> dict:
             raise ValueError("--fast (lock-step) needs --source synthetic or replay:FILE; an "
                              "external streamer runs in real time")
         loop = TeleopLoop(cfg.loop, store, stream=stream)
+        if cfg.calibration_file:
+            loop.load_calibration_file(cfg.calibration_file)
         bar = _progress(cfg.duration_s, progress)
         loop.run_lockstep(cfg.duration_s, progress=bar)
         bar(None)
@@ -97,6 +100,8 @@ def _run_realtime(cfg: HeadlessCfg, store: FrameStore, stream, progress: bool) -
             publisher = ZenohPublisherThread(stream, ZenohCfg(
                 mode=cfg.zenoh.mode, listen=[], connect=list(cfg.zenoh.listen)))
         loop = TeleopLoop(cfg.loop, store)
+        if cfg.calibration_file:
+            loop.load_calibration_file(cfg.calibration_file)
         try:
             if publisher is not None:
                 publisher.start()

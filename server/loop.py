@@ -235,7 +235,7 @@ class TeleopLoop:
             start = time.perf_counter_ns()
             targets = self._mapping(frame.positions, frame.quats)
             stage["mapping"] = self._timed("mapping", start)
-            if self.cfg.realtime and new_frame:
+            if self.stream is None and new_frame:  # zenoh: the loop sees the newest frame only
                 self.latency.add_operator(frame.receive_ns * 1e-9, targets[0])
             start = time.perf_counter_ns()
             observation = self.policy.observe(PolicyInput(
@@ -299,9 +299,11 @@ class TeleopLoop:
         if self.stream is None:
             return
         for capture_ns, payload in self.stream.payloads_until(t):
-            frame = self.store.receive(payload, receive_ns=capture_ns)
+            # The stream's clock starts with the simulation; in real time it is anchored too.
+            receive_ns = self.sim_time_to_clock_ns(capture_ns * 1e-9)
+            frame = self.store.receive(payload, receive_ns=receive_ns)
             if frame is not None and frame.source == self.source and self._mapping is not None:
-                self.latency.add_operator(capture_ns * 1e-9,
+                self.latency.add_operator(receive_ns * 1e-9,
                                           self._mapping(frame.positions, frame.quats)[0])
 
     def _maybe_auto_calibrate(self, frame: PoseFrame | None) -> None:
@@ -439,6 +441,12 @@ class TeleopLoop:
         self.calibrated_at_s = self.sim.time
         self.latency.clear()
         self.safety.recalibrated()
+
+    def load_calibration_file(self, path: str) -> None:
+        """Use a saved calibration file instead of calibrating (e.g. `--calibration FILE`)."""
+        from server.calibrations import load_calibration_file
+
+        self._set_calibration(load_calibration_file(path), str(path))
 
     def known_sources(self) -> list[str]:
         sources = set(self.store.sources())

@@ -1,0 +1,184 @@
+"""The teleoperation server as one process: zenoh ingestion, the loop thread, the control API,
+the console, the synthetic operator and the state publisher, started and stopped together.
+"""
+
+from __future__ import annotations
+
+import ipaddress
+import secrets
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import uvicorn
+
+from server.api import create_app
+from server.calibrations import CalibrationStore
+from server.errors import ServerError
+from server.headless import OperatorCfg
+from server.ingest import FrameStore, ZenohIngest
+from server.loop import LoopCfg, TeleopLoop
+from server.sources import ReplayStream, SyntheticStream, ZenohPublisherThread
+from server.state_out import StatePublisher
+from server.synthetic import SyntheticOperator
+from server.zenoh_cfg import ZenohCfg
+
+
+@dataclass(kw_only=True)
+class ServeCfg:
+    """Attributes:
+    loop: The loop (real time).
+    operator: The synthetic operator, started when the source is "synthetic".
+    zenoh: The server's zenoh session (listens on tcp/127.0.0.1:7447 by default).
+    host: Interface for the API and console; anything but loopback needs `expose`.
+    api_port: Port of the control API (OpenAPI at /docs).
+    console_port: Port of the web console.
+    console: Serve the web console.
+    expose: Allow a non-loopback host; the API then requires a bearer token.
+    token: The token (generated and printed if exposed without one).
+    data_dir: Calibrations, episodes and reports live here.
+    publish_state: Publish robot state and targets on zenoh at the policy rate.
+    calibration_file: Load this calibration at start instead of calibrating.
+    """
+
+    loop: LoopCfg = field(default_factory=LoopCfg)
+    operator: OperatorCfg = field(default_factory=OperatorCfg)
+    zenoh: ZenohCfg = field(default_factory=ZenohCfg)
+    host: str = "127.0.0.1"
+    api_port: int = 8081
+    console_port: int = 8080
+    console: bool = True
+    expose: bool = False
+    token: str | None = None
+    data_dir: Path = Path("data")
+    publish_state: bool = True
+    calibration_file: str | None = None
+
+
+def _is_loopback(host: str) -> bool:
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
+
+
+class TeleopServer:
+    """Owns every part of a running server; `start()`, then `stop()` (or use as a context)."""
+
+    def __init__(self, cfg: ServeCfg):
+        self.cfg = cfg
+        if not _is_loopback(cfg.host) and not cfg.expose:
+            raise ServerError(f"refusing to bind {cfg.host}: servers bind to 127.0.0.1 unless "
+                              "told otherwise; pass --expose (the API then requires a token)")
+        self.token = cfg.token or (secrets.token_urlsafe(16) if not _is_loopback(cfg.host)
+                                   else None)
+        self.store = FrameStore(stale_after_s=cfg.loop.safety.stale_after_s)
+        self.calibrations = CalibrationStore(Path(cfg.data_dir) / "calibrations")
+        self._stop = threading.Event()
+        self._threads: list[threading.Thread] = []
+        self.ingest: ZenohIngest | None = None
+        self.publisher: ZenohPublisherThread | None = None
+        self.loop: TeleopLoop | None = None
+        self._api_server: uvicorn.Server | None = None
+        self.console = None
+        self.state_publisher: StatePublisher | None = None
+
+    # ------------------------------------------------------------------ lifecycle
+    def start(self) -> TeleopServer:
+        cfg = self.cfg
+        self.ingest = ZenohIngest(self.store, cfg.zenoh)
+        stream = self._operator_stream()
+        if stream is not None:
+            cfg.loop.source = stream.source
+            self.publisher = ZenohPublisherThread(stream, ZenohCfg(
+                mode=cfg.zenoh.mode, listen=[], connect=list(cfg.zenoh.listen)))
+        self.loop = TeleopLoop(cfg.loop, self.store, calibrations=self.calibrations)
+        if cfg.calibration_file:
+            self.loop.load_calibration_file(cfg.calibration_file)
+        if cfg.publish_state:
+            self.state_publisher = StatePublisher(self.ingest.session, self.loop.sim.joint_names)
+            self.loop.listeners.append(self.state_publisher.on_tick)
+        if self.publisher is not None:
+            self.publisher.start()
+        self._spawn("loop", lambda: self.loop.run_realtime(self._stop.is_set))
+        self._start_api()
+        if cfg.console:
+            from console.app import ConsoleServer
+
+            self.console = ConsoleServer(self.loop, host=cfg.host, port=cfg.console_port)
+            self.console.start()
+        return self
+
+    def _operator_stream(self):
+        source = self.cfg.loop.source
+        if source == "synthetic":
+            operator = SyntheticOperator(self.cfg.operator.body, self.cfg.operator.motion)
+            return SyntheticStream(operator, source="synthetic", style=self.cfg.operator.style,
+                                   rate_hz=self.cfg.operator.rate_hz)
+        if source.startswith("replay:"):
+            return ReplayStream(source.removeprefix("replay:"))
+        return None
+
+    def _spawn(self, name: str, target) -> None:
+        thread = threading.Thread(target=target, name=name, daemon=True)
+        thread.start()
+        self._threads.append(thread)
+
+    def _start_api(self) -> None:
+        app = create_app(self.loop, token=self.token)
+        config = uvicorn.Config(app, host=self.cfg.host, port=self.cfg.api_port,
+                                log_level="warning", access_log=False)
+        self._api_server = uvicorn.Server(config)
+        self._spawn("api", self._api_server.run)
+        deadline = time.monotonic() + 10.0
+        while not self._api_server.started and time.monotonic() < deadline:
+            if not self._threads[-1].is_alive():
+                raise ServerError(f"the API could not start on {self.cfg.host}:"
+                                  f"{self.cfg.api_port} (is the port in use?)")
+            time.sleep(0.02)
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self.console is not None:
+            self.console.stop()
+        if self._api_server is not None:
+            self._api_server.should_exit = True
+        if self.publisher is not None:
+            self.publisher.stop()
+        for thread in self._threads:
+            thread.join(timeout=5.0)
+        if self.ingest is not None:
+            self.ingest.close()
+
+    def __enter__(self) -> TeleopServer:
+        return self.start()
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
+
+    def serve_forever(self, out=sys.stdout) -> None:
+        """Print where everything is and block until Ctrl-C."""
+        cfg = self.cfg
+        lines = [f"ExtremControl server: policy {self.loop.policy.name}, base {self.loop.base_mode},"
+                 f" source {self.loop.source}, dt {cfg.loop.timestep * 1e3:g} ms, "
+                 f"policy {cfg.loop.policy_hz:g} Hz",
+                 f"  API      http://{cfg.host}:{cfg.api_port}/docs",
+                 f"  zenoh    listening on {', '.join(cfg.zenoh.listen) or '(config file)'}"]
+        if self.console is not None:
+            lines.insert(1, f"  console  http://{cfg.host}:{cfg.console_port}")
+        if self.token:
+            lines.append(f"  token    {self.token}  (Authorization: Bearer <token>)")
+        lines.append("Ctrl-C stops.")
+        print("\n".join(lines), file=out, flush=True)
+        try:
+            while not self._stop.is_set():
+                time.sleep(0.2)
+                if not all(t.is_alive() for t in self._threads):
+                    dead = [t.name for t in self._threads if not t.is_alive()]
+                    raise ServerError(f"server thread(s) stopped: {', '.join(dead)}")
+        except KeyboardInterrupt:
+            print("stopping", file=out)
