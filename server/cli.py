@@ -48,9 +48,81 @@ def _add_bench(commands: argparse._SubParsersAction) -> None:
         return 0
 
     m.set_defaults(run=run)
+    _add_bench_ingest(benches)
 
 
-_COMMANDS: tuple[Callable[[argparse._SubParsersAction], None], ...] = (_add_stand, _add_bench)
+def _add_bench_ingest(benches: argparse._SubParsersAction) -> None:
+    p = benches.add_parser("ingest", help="input frame decode cost and zenoh loopback latency")
+    p.add_argument("--json", default="-", metavar="FILE", help="output file, '-' for stdout")
+    p.add_argument("--frames", type=int, default=2000, help="frames to decode per style")
+    p.add_argument("--latency-s", type=float, default=5.0,
+                   help="seconds of 120 Hz stream per latency test (0 skips them)")
+    p.add_argument("--no-cross-process", action="store_true",
+                   help="skip the latency test with the publisher in a child process")
+
+    def run(args: argparse.Namespace) -> int:
+        from server.bench_ingest import run_ingest_benchmark
+        from server.bench_mapping import write_json
+
+        write_json(run_ingest_benchmark(frames=args.frames, latency_s=args.latency_s,
+                                        cross_process=not args.no_cross_process), args.json)
+        return 0
+
+    p.set_defaults(run=run)
+
+
+def _add_publish(commands: argparse._SubParsersAction) -> None:
+    from server.synthetic import MOTIONS
+
+    p = commands.add_parser("publish", help="reference publisher: a synthetic or replayed "
+                                            "operator streaming poses over zenoh")
+    p.add_argument("--source", default="synthetic", help="source id (key .../input/SOURCE)")
+    p.add_argument("--style", choices=("optitrack", "steamvr"), default="optitrack")
+    p.add_argument("--motion", choices=MOTIONS, default="reach")
+    p.add_argument("--rate", type=float, default=120.0, help="messages per second")
+    p.add_argument("--duration", type=float, default=10.0,
+                   help="seconds to publish ('inf': until Ctrl-C)")
+    p.add_argument("--basis", default=None,
+                   help="axes preset: zup, motive_yup, steamvr (default: the style's own)")
+    p.add_argument("--height", type=float, default=1.75, help="operator height in m")
+    p.add_argument("--arm-length", type=float, default=None, help="arm length in m")
+    p.add_argument("--frequency", type=float, default=0.5, help="periodic motion frequency, Hz")
+    p.add_argument("--amplitude", type=float, default=0.1, help="reciprocating amplitude in m")
+    p.add_argument("--calibration-s", type=float, default=2.0,
+                   help="seconds held in the calibration pose first")
+    p.add_argument("--replay", default=None, metavar="FILE", help="publish a replay file")
+    p.add_argument("--connect", action="append", default=None, metavar="ENDPOINT",
+                   help="endpoint to connect to (default tcp/127.0.0.1:7447; repeatable)")
+    p.add_argument("--listen", action="append", default=[], metavar="ENDPOINT",
+                   help="endpoint to listen on (repeatable)")
+    p.add_argument("--zenoh-config", default=None, metavar="FILE",
+                   help="zenoh JSON5 config file (replaces --connect/--listen)")
+    p.add_argument("--wait", type=float, default=5.0,
+                   help="seconds to wait for the server's subscriber before starting")
+    p.add_argument("--quiet", action="store_true", help="no progress bar, summary only")
+
+    def run(args: argparse.Namespace) -> int:
+        import json
+
+        from server.publish import PublishCfg, run_publish
+        from server.zenoh_cfg import DEFAULT_ENDPOINT
+
+        cfg = PublishCfg(source=args.source, style=args.style, motion=args.motion,
+                         rate_hz=args.rate, duration_s=args.duration, basis=args.basis,
+                         height_m=args.height, arm_length_m=args.arm_length,
+                         frequency_hz=args.frequency, amplitude_m=args.amplitude,
+                         calibration_s=args.calibration_s, replay=args.replay,
+                         connect=args.connect or [DEFAULT_ENDPOINT], listen=args.listen,
+                         zenoh_config=args.zenoh_config, wait_s=args.wait)
+        summary = run_publish(cfg, progress=not args.quiet)
+        print(json.dumps(summary))
+        return 130 if summary["interrupted"] else 0
+
+    p.set_defaults(run=run)
+
+
+_COMMANDS: tuple[Callable[[argparse._SubParsersAction], None], ...] = (_add_stand, _add_bench,
+                                                                       _add_publish)
 
 
 def build_parser() -> argparse.ArgumentParser:
