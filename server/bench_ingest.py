@@ -11,7 +11,6 @@
 from __future__ import annotations
 
 import os
-import socket
 import subprocess
 import sys
 import time
@@ -24,16 +23,9 @@ from server.publish import DEFAULT_BASES
 from server.sources import SyntheticStream, ZenohPublisherThread
 from server.synthetic import HumanBody, MotionCfg, SyntheticOperator
 from server.wire import decode
-from server.zenoh_cfg import ZenohCfg
+from server.zenoh_cfg import ZenohCfg, free_tcp_endpoint
 
-__all__ = ["free_tcp_endpoint", "measure_latency", "run_ingest_benchmark"]
-
-
-def free_tcp_endpoint() -> str:
-    """A loopback TCP endpoint on a port that was free a moment ago."""
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return f"tcp/127.0.0.1:{s.getsockname()[1]}"
+__all__ = ["measure_latency", "run_ingest_benchmark"]
 
 
 def _stats_us(samples_ns) -> dict[str, float]:

@@ -103,10 +103,7 @@ class FrameStore:
     def _receive(self, payload: bytes, receive_ns: int, key: str | None) -> PoseFrame | None:
         """The body of `receive`: returns the accepted frame or None."""
         try:
-            wire = decode(payload)
-            if key is not None and source_of_key(key) != wire.source:
-                raise WireError("malformed", f"source {wire.source!r} arrived on key {key!r}",
-                                wire.source)
+            wire = decode(payload, expect_source=None if key is None else source_of_key(key))
             body_map = self.body_maps.get(wire.source) or default_body_map(wire.style)
             positions, quats = body_map.assign(wire)
             frame = PoseFrame(source=wire.source, seq=wire.seq, capture_ns=wire.capture_ns,

@@ -280,11 +280,12 @@ def _convert_steamvr(a: np.ndarray, basis: np.ndarray, source: str):
     return t @ basis.T, matrices_to_quats(basis @ rot @ basis.T)
 
 
-def decode(payload: bytes) -> WireFrame:
+def decode(payload: bytes, *, expect_source: str | None = None) -> WireFrame:
     """Parse, validate and convert one message.
 
     Args:
         payload: The message bytes (UTF-8 JSON).
+        expect_source: The source id the message must carry (its zenoh key's last chunk).
 
     Returns:
         The frame, bodies in our world frame.
@@ -294,8 +295,11 @@ def decode(payload: bytes) -> WireFrame:
     """
     msg = _parse(payload)
     source, seq, capture_ns, style = _header(msg)
-    basis = _basis(msg, source)
+    if expect_source is not None and source != expect_source:
+        raise WireError("malformed", f"source {source!r} arrived on the key of "
+                                     f"{expect_source!r}", source)
     names, ids, poses = _bodies(msg, style, source)
+    basis = _basis(msg, source)
     n = len(poses)
     if style == "steamvr":
         positions, quats = _convert_steamvr(_to_array(poses, (n, 3, 4), source), basis, source)

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import json
 import os
+import socket
 from dataclasses import dataclass, field
 
 __all__ = [
@@ -22,6 +23,7 @@ __all__ = [
     "KEY_PREFIX",
     "STATE_KEY",
     "ZenohCfg",
+    "free_tcp_endpoint",
     "input_key",
     "source_of_key",
 ]
@@ -31,6 +33,13 @@ INPUT_KEY_EXPR = f"{KEY_PREFIX}/input/*"
 STATE_KEY = f"{KEY_PREFIX}/state"
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 _MODES = ("peer", "client", "router")
+
+
+def free_tcp_endpoint() -> str:
+    """A loopback TCP endpoint on a port that was free a moment ago (for tests and benchmarks)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return f"tcp/127.0.0.1:{s.getsockname()[1]}"
 
 
 def input_key(source: str) -> str:
