@@ -3,9 +3,10 @@
 - decode+validate+convert per frame (FrameStore.receive: JSON parse, checks, basis conversion,
   body map, store swap), for each style, over a reaching motion;
 - publish -> receive latency on loopback between two zenoh sessions in one process and across
-  processes (`python -m server.cli publish` in a child process). The publisher stamps capture_ns
-  with its send deadline on the shared monotonic clock, so the figure includes its wake-up error
-  as a real camera's exposure-to-send time would.
+  processes (`python -m server.cli publish` in a child process), on the shared monotonic clock,
+  to the moment zenoh's callback starts (before decoding). Two stamps: "send" (read just before
+  the put: transport alone) and "deadline" (the scheduled capture time: adds the publisher's
+  wake-up error, as a camera's exposure-to-send time would).
 """
 
 from __future__ import annotations
@@ -62,7 +63,7 @@ def _latency_tap(latencies: list[int]):
 
 
 def measure_latency(seconds: float = 5.0, rate_hz: float = 120.0, *,
-                    cross_process: bool = False) -> dict[str, object]:
+                    cross_process: bool = False, stamp: str = "send") -> dict[str, object]:
     """Loopback publish -> receive latency in [ms] between two zenoh sessions."""
     endpoint = free_tcp_endpoint()
     store = FrameStore()
@@ -72,7 +73,7 @@ def measure_latency(seconds: float = 5.0, rate_hz: float = 120.0, *,
         if cross_process:
             cmd = [sys.executable, "-m", "server.cli", "publish", "--source", "bench",
                    "--connect", endpoint, "--rate", str(rate_hz), "--duration", str(seconds),
-                   "--quiet"]
+                   "--stamp", stamp, "--quiet"]
             root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
             done = subprocess.run(cmd, cwd=root, capture_output=True, text=True,
                                   timeout=seconds + 60)
@@ -82,13 +83,14 @@ def measure_latency(seconds: float = 5.0, rate_hz: float = 120.0, *,
             operator = SyntheticOperator(HumanBody(), MotionCfg(motion="reach"))
             stream = SyntheticStream(operator, source="bench", rate_hz=rate_hz)
             with ZenohPublisherThread(stream, ZenohCfg.publisher(endpoint),
-                                      duration_s=seconds, wait_for_subscriber_s=5.0) as pub:
+                                      duration_s=seconds, stamp=stamp,
+                                      wait_for_subscriber_s=5.0) as pub:
                 pub.join(seconds + 10)
         time.sleep(0.2)  # the last messages in flight
     if len(latencies) < 10:
         raise RuntimeError(f"only {len(latencies)} messages arrived")
     ms = np.asarray(latencies, dtype=float) / 1e6
-    return {"messages": len(latencies), "median_ms": float(np.median(ms)),
+    return {"stamp": stamp, "messages": len(latencies), "median_ms": float(np.median(ms)),
             "p99_ms": float(np.percentile(ms, 99)), "max_ms": float(ms.max()),
             "rejected": {k: v for k, v in store.rejected().items() if v}}
 
@@ -102,9 +104,10 @@ def run_ingest_benchmark(frames: int = 2000, latency_s: float = 5.0,
                                  "ingest": {s: _ingest_cost(s, frames) for s in DEFAULT_BASES}}
     if latency_s > 0:
         result["latency_s"] = latency_s
-        result["zenoh_latency_in_process"] = measure_latency(latency_s)
-        if cross_process:
-            result["zenoh_latency_cross_process"] = measure_latency(latency_s,
-                                                                    cross_process=True)
+        result["rate_hz"] = 120.0
+        for where in ("in_process", "cross_process") if cross_process else ("in_process",):
+            result[f"zenoh_latency_{where}"] = {
+                stamp: measure_latency(latency_s, cross_process=where == "cross_process",
+                                       stamp=stamp) for stamp in ("send", "deadline")}
     result["machine"] = machine_info()
     return result

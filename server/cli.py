@@ -99,6 +99,9 @@ def _add_publish(commands: argparse._SubParsersAction) -> None:
                    help="zenoh JSON5 config file (replaces --connect/--listen)")
     p.add_argument("--wait", type=float, default=5.0,
                    help="seconds to wait for the server's subscriber before starting")
+    p.add_argument("--stamp", choices=("deadline", "send", "stream"), default="deadline",
+                   help="capture_ns: monotonic clock at the send deadline or at the send, or "
+                        "stream time")
     p.add_argument("--quiet", action="store_true", help="no progress bar, summary only")
 
     def run(args: argparse.Namespace) -> int:
@@ -113,7 +116,7 @@ def _add_publish(commands: argparse._SubParsersAction) -> None:
                          frequency_hz=args.frequency, amplitude_m=args.amplitude,
                          calibration_s=args.calibration_s, replay=args.replay,
                          connect=args.connect or [DEFAULT_ENDPOINT], listen=args.listen,
-                         zenoh_config=args.zenoh_config, wait_s=args.wait)
+                         zenoh_config=args.zenoh_config, wait_s=args.wait, stamp=args.stamp)
         summary = run_publish(cfg, progress=not args.quiet)
         print(json.dumps(summary))
         return 130 if summary["interrupted"] else 0

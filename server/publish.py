@@ -43,7 +43,9 @@ class PublishCfg:
     listen: Endpoints to listen on (none by default).
     zenoh_config: A zenoh JSON5 file replacing connect/listen.
     wait_s: Wait this long for the server's subscriber before starting, in [s].
-    stamp: "monotonic" (capture_ns on this machine's monotonic clock) or "stream".
+    stamp: capture_ns source: "deadline" or "send" (this machine's monotonic clock at the send
+        deadline or at the send itself) or "stream" (time from the stream start); see
+        ZenohPublisherThread.
     """
 
     source: str = "synthetic"
@@ -62,7 +64,7 @@ class PublishCfg:
     listen: list[str] = field(default_factory=list)
     zenoh_config: str | None = None
     wait_s: float = 5.0
-    stamp: str = "monotonic"
+    stamp: str = "deadline"
 
     def __post_init__(self) -> None:
         if self.style not in STYLES:

@@ -22,13 +22,16 @@ from server.synthetic import BODY_NAMES, SyntheticOperator
 from server.wire import SOURCE_PATTERN, STYLES, encode, encode_message
 from server.zenoh_cfg import ZenohCfg, input_key
 
-__all__ = ["ReplayStream", "STEAMVR_DEVICES", "SyntheticStream", "ZenohPublisherThread"]
+__all__ = ["STAMPS", "STEAMVR_DEVICES", "ReplayStream", "SyntheticStream", "ZenohPublisherThread"]
 
 #: SteamVR role -> index into the synthetic operator's BODY_NAMES (the waist tracker is the
 #: pelvis, the headset is the head; there is no torso tracker).
 STEAMVR_DEVICES: dict[str, int] = {"waist": 0, "hmd": 6, "left_controller": 2,
                                    "right_controller": 3, "left_foot": 4, "right_foot": 5}
 _OPTITRACK_BODIES = BODY_NAMES[:6]
+STAMPS: tuple[str, ...] = ("deadline", "send", "stream")
+_PLACEHOLDER_NS = 2**62 + 12345  # digits no real stamp has, swapped for the send time
+_PLACEHOLDER = b'"capture_ns":%d' % _PLACEHOLDER_NS
 
 
 class _Stream:
@@ -200,10 +203,12 @@ class ReplayStream(_Stream):
 class ZenohPublisherThread:
     """Publishes a stream over zenoh in real time on absolute deadlines, like a real streamer.
 
-    Message n goes out at start + stream.time_ns(n). With ``stamp="monotonic"`` its capture_ns
-    is that deadline on this machine's `time.monotonic_ns()` clock (a camera stamps exposure,
-    then sends), so a receiver on the same machine can measure transport latency; with
-    ``stamp="stream"`` it is the stream's own time from its start. A thread that falls more than
+    Message n goes out at start + stream.time_ns(n). Its capture_ns is, by `stamp`:
+    "deadline": that deadline on this machine's `time.monotonic_ns()` clock (a camera stamps
+    exposure, then sends), so a receiver on the same machine measures latency from the
+    scheduled capture, including this thread's wake-up error; "send": `time.monotonic_ns()` read
+    just before the put (patched into the pre-encoded message), for transport latency alone;
+    "stream": the stream's own time from its start. A thread that falls more than
     two periods behind (the machine stalled) skips to the message now due, as a camera drops
     frames, instead of sending a burst of stale ones.
 
@@ -212,7 +217,7 @@ class ZenohPublisherThread:
         cfg: Session configuration (a publisher connects: ZenohCfg.publisher()).
         key: Key expression; input_key(stream.source) by default.
         duration_s: Stop after this much stream time; None plays the stream to its end.
-        stamp: "monotonic" or "stream".
+        stamp: "deadline", "send" or "stream".
         wait_for_subscriber_s: Wait up to this long for a matching subscriber before starting.
         session: An open zenoh session to use instead of opening one.
 
@@ -222,10 +227,10 @@ class ZenohPublisherThread:
     """
 
     def __init__(self, stream, cfg: ZenohCfg | None = None, key: str | None = None, *,
-                 duration_s: float | None = None, stamp: str = "monotonic",
+                 duration_s: float | None = None, stamp: str = "deadline",
                  wait_for_subscriber_s: float = 0.0, session=None) -> None:
-        if stamp not in ("monotonic", "stream"):
-            raise ValueError(f"stamp must be 'monotonic' or 'stream', got {stamp!r}")
+        if stamp not in STAMPS:
+            raise ValueError(f"stamp must be one of {', '.join(STAMPS)}, got {stamp!r}")
         self.stream = stream
         self.cfg = cfg or ZenohCfg.publisher()
         self.key = key or input_key(stream.source)
@@ -276,12 +281,16 @@ class ZenohPublisherThread:
             n = 0
             while not self._stop.is_set() and (last is None or n <= last):
                 due_ns = start_ns + self.stream.time_ns(n)
-                payload = self.stream.payload(n, due_ns if self.stamp == "monotonic" else None)
+                stamp = {"deadline": due_ns, "send": _PLACEHOLDER_NS}.get(self.stamp)
+                payload = self.stream.payload(n, stamp)  # encoded before the deadline
                 wait_s = (due_ns - time.monotonic_ns()) / 1e9
                 if wait_s > 0 and self._stop.wait(wait_s):
                     break
+                now_ns = time.monotonic_ns()
+                if self.stamp == "send":
+                    payload = payload.replace(_PLACEHOLDER, b'"capture_ns":%d' % now_ns, 1)
                 self._publisher.put(payload)
-                late_ns = time.monotonic_ns() - due_ns
+                late_ns = now_ns - due_ns
                 self.sent += 1
                 self.late_max_ms = max(self.late_max_ms, late_ns / 1e6)
                 n += 1

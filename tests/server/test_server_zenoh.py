@@ -158,3 +158,37 @@ def test_publish_command_errors_are_one_line(capsys):
     assert main(["publish", "--quiet", "--source", "bad/id", "--duration", "0.1"]) == 2
     err = capsys.readouterr().err
     assert "source id" in err and "Traceback" not in err
+
+
+def test_send_stamps_are_patched_in_just_before_the_put():
+    endpoint = free_tcp_endpoint()
+    store = FrameStore()
+    gaps = []
+    store.add_tap(lambda _p, receive_ns, frame: frame and gaps.append(
+        (receive_ns - frame.capture_ns, frame.seq)))
+    stream = SyntheticStream(OPERATOR, source="stamped", rate_hz=200.0)
+    with ZenohIngest(store, ZenohCfg(listen=[endpoint])):
+        with ZenohPublisherThread(stream, ZenohCfg.publisher(endpoint), duration_s=0.2,
+                                  stamp="send", wait_for_subscriber_s=10.0) as publisher:
+            publisher.join(30.0)
+        assert wait_until(lambda: store.accepted() == publisher.sent)
+    start = min(f for f, _ in gaps)
+    assert start > 0 and sum(store.rejected().values()) == 0
+    # The placeholder was replaced by a monotonic reading: left in (2^62 ns) the gap would be
+    # negative; stream time (n / rate, 0..0.2 s) would make it the machine's whole uptime.
+    assert all(0 < gap < 10**9 for gap, _ in gaps)
+
+
+def test_the_ingest_benchmark_prints_the_promised_json(tmp_path):
+    from server.cli import main
+
+    path = tmp_path / "bench.json"
+    assert main(["bench", "ingest", "--frames", "20", "--latency-s", "0.3",
+                 "--no-cross-process", "--json", str(path)]) == 0
+    result = json.loads(path.read_text())
+    for style in ("optitrack", "steamvr"):
+        cost = result["ingest"][style]["receive_us"]
+        assert 0 < cost["median"] <= cost["p99"] <= cost["max"]
+    for stamp in ("send", "deadline"):
+        latency = result["zenoh_latency_in_process"][stamp]
+        assert latency["messages"] > 10 and 0 < latency["median_ms"] <= latency["p99_ms"]
