@@ -18,17 +18,16 @@ __all__ = ["matrices_to_quats", "torso_from_headset"]
 def _matrix_to_quat(m) -> tuple[float, float, float, float]:
     (m00, m01, m02), (m10, m11, m12), (m20, m21, m22) = m
     # Shepperd: use the largest of 4w^2, 4x^2, 4y^2, 4z^2 as divisor (controller.matrix_to_quat).
-    d = (1.0 + m00 + m11 + m22, 1.0 + m00 - m11 - m22, 1.0 - m00 + m11 - m22,
-         1.0 - m00 - m11 + m22)
-    k = max(range(4), key=d.__getitem__)
-    if k == 0:
-        q = (d[0], m21 - m12, m02 - m20, m10 - m01)
-    elif k == 1:
-        q = (m21 - m12, d[1], m10 + m01, m02 + m20)
-    elif k == 2:
-        q = (m02 - m20, m10 + m01, d[2], m21 + m12)
+    dw, dx = 1.0 + m00 + m11 + m22, 1.0 + m00 - m11 - m22
+    dy, dz = 1.0 - m00 + m11 - m22, 1.0 - m00 - m11 + m22
+    if dw >= dx and dw >= dy and dw >= dz:  # ties go to the first, as numpy's argmax does
+        q = (dw, m21 - m12, m02 - m20, m10 - m01)
+    elif dx >= dy and dx >= dz:
+        q = (m21 - m12, dx, m10 + m01, m02 + m20)
+    elif dy >= dz:
+        q = (m02 - m20, m10 + m01, dy, m21 + m12)
     else:
-        q = (m10 - m01, m02 + m20, m21 + m12, d[3])
+        q = (m10 - m01, m02 + m20, m21 + m12, dz)
     s = 1.0 / math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
     if q[0] < 0.0:
         s = -s
@@ -49,8 +48,10 @@ def torso_from_headset(pelvis_pos, pelvis_quat, headset_pos) -> tuple[float, flo
     Raises:
         ValueError: the headset coincides with the pelvis.
     """
-    w, x, y, z = (float(c) for c in pelvis_quat)
-    rx, ry, rz = (float(h) - float(p) for h, p in zip(headset_pos, pelvis_pos, strict=True))
+    w, x, y, z = np.asarray(pelvis_quat, dtype=float).tolist()
+    (hx, hy, hz), (px, py, pz) = (np.asarray(v, dtype=float).tolist()
+                                  for v in (headset_pos, pelvis_pos))
+    rx, ry, rz = hx - px, hy - py, hz - pz
     # v = R(q)^T r, with R^T's rows written out.
     xx, yy, zz = x * x, y * y, z * z
     xy, xz, yz, wx, wy, wz = x * y, x * z, y * z, w * x, w * y, w * z
