@@ -108,6 +108,9 @@ def run_publish(cfg: PublishCfg, progress: bool = True) -> dict[str, object]:
         while not thread.join(0.1):
             bar.n = min(time.monotonic() - start, total or math.inf)
             bar.refresh()
+        if total:
+            bar.n = total
+            bar.refresh()
     except KeyboardInterrupt:
         interrupted = True
     finally:
