@@ -36,6 +36,9 @@ class IKCfg:
     damping: Levenberg-Marquardt damping of the QP.
     costs: Per-link (position, orientation) weights.
     joint_limits: Keep the solution within the model's joint ranges.
+    posture_cost: Weight of a posture task towards the model's first keyframe (the standing
+        pose). Small: it only resolves the arms' redundancy (with a straight arm, shoulder yaw
+        and wrist roll share an axis and would otherwise drift against each other); 0 disables.
     solver: A qpsolvers backend.
     """
 
@@ -44,6 +47,7 @@ class IKCfg:
     damping: float = 1e-3
     costs: Sequence[tuple[float, float]] = DEFAULT_COSTS
     joint_limits: bool = True
+    posture_cost: float = 0.01
     solver: str = "daqp"
 
 
@@ -66,6 +70,10 @@ class LinkIK:
             mink.FrameTask(body, "body", position_cost=pos, orientation_cost=rot, lm_damping=1.0)
             for body, (pos, rot) in zip(g1.TRACKED_BODIES, self.cfg.costs, strict=True)
         ]
+        if self.cfg.posture_cost > 0 and model.nkey:
+            posture = mink.PostureTask(model, cost=self.cfg.posture_cost)
+            posture.set_target(model.key_qpos[0])
+            self.tasks.append(posture)
         self.limits = [mink.ConfigurationLimit(model)] if self.cfg.joint_limits else None
         hinge = [j for j in range(model.njnt) if model.jnt_type[j] == mujoco.mjtJoint.mjJNT_HINGE]
         self._joint_qpos = model.jnt_qposadr[hinge]
@@ -81,7 +89,7 @@ class LinkIK:
             positions: (6, 3) target positions [m], LINK_NAMES order.
             quats: (6, 4) target orientations (w, x, y, z).
         """
-        for task, p, q in zip(self.tasks, positions, quats, strict=True):
+        for task, p, q in zip(self.tasks[:6], positions, quats, strict=True):
             task.set_target(mink.SE3.from_rotation_and_translation(mink.SO3(q), p))
         cfg = self.cfg
         for _ in range(cfg.iterations):

@@ -87,8 +87,11 @@ class LatencyTracker:
                               max_lag_s=min(max_lag_s, 0.45 * (end - start)))
 
     def control_delay_s(self, window_s: float | None = None, max_lag_s: float = 0.5,
-                        min_motion_rad: float = 0.02) -> float:
-        """Mean delay [s] of q behind q_t over the masked joints that move.
+                        min_motion_rad: float = 0.05) -> float:
+        """Delay [s] of q behind q_t, averaged over the masked joints that move.
+
+        The mean is weighted by each joint's range of motion, so a joint that barely moves (whose
+        phase is mostly noise) does not swamp the ones that carry the motion.
 
         Raises:
             DelayEstimationError: no joint moves enough, or too little history.
@@ -103,16 +106,18 @@ class LatencyTracker:
         q_t = np.array([r[1] for r in rows])
         q = np.array([r[2] for r in rows])
         grid = np.arange(t[0], t[-1], _GRID_DT)
-        delays = []
+        delays, weights = [], []
         for j in range(q_t.shape[1]):
-            if np.ptp(q_t[:, j]) < min_motion_rad:
+            motion = np.ptp(q_t[:, j])
+            if motion < min_motion_rad:
                 continue
             try:
                 delays.append(estimate_delay(np.interp(grid, t, q_t[:, j]),
                                              np.interp(grid, t, q[:, j]), _GRID_DT,
                                              max_lag_s=min(max_lag_s, 0.45 * (t[-1] - t[0]))))
+                weights.append(motion)
             except DelayEstimationError:
                 continue
         if not delays:
             raise DelayEstimationError(f"no arm joint moves more than {min_motion_rad} rad")
-        return float(np.mean(delays))
+        return float(np.average(delays, weights=weights))

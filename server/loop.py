@@ -56,6 +56,10 @@ class LoopCfg:
     eta: Feedforward ratio of the directly driven joints (all groups).
     eta_indirect: Feedforward ratio of the indirect drives (0 as in the paper).
     gravity_compensation: Add the model's gravity torque where the policy asks for it.
+    coupling_compensation: Add the model's inertial coupling torque where the policy asks for
+        gravity compensation: (M(q) - diag(M_eff)) times the accelerations the per-joint PD law
+        commands, so each joint responds as the single-joint H(s) despite the arm's off-diagonal
+        inertia (an IK policy cannot lead its targets the way a learned policy does).
     realtime: Pace on the wall clock; False is lock-step.
     auto_calibrate_after_s: Calibrate this long after the source's first frame (the operator
         starts in the calibration pose); None waits for a Calibrate command.
@@ -74,6 +78,7 @@ class LoopCfg:
     eta: float = 0.9
     eta_indirect: float = 0.0
     gravity_compensation: bool = True
+    coupling_compensation: bool = True
     realtime: bool = True
     auto_calibrate_after_s: float | None = 1.0
     max_catchup_s: float = 0.25
@@ -142,6 +147,7 @@ class TeleopLoop:
         self._stand_pelvis = self.sim.pelvis_pose()
         inertia = self._inertia if self._inertia is not None else _standing_inertia()
         self.gains = JointGains(self.sim.joint_names, inertia)
+        self._coupling = np.zeros((29, 29))
         self.gains.own(self.policy.gains, self.policy.gain_mask)
         self._kp, self._kd, self._eta = self.gains.compute(self.tuning)
         self._q_target = self.default_pose.copy()
@@ -266,11 +272,10 @@ class TeleopLoop:
             self._tracking_count += 1
             self._recent_errors.append(errors)
             del self._recent_errors[:-250]
-        after = self.sim.link_poses()
-        self.pelvis_height_min_m = min(self.pelvis_height_min_m, float(after[0][0, 2]))
-        self.latency.add_robot(
-            (self.sim_time_to_clock_ns(self.sim.time) * 1e-9), after[0], self._q_target,
-            self.sim.q)
+        self.pelvis_height_min_m = min(self.pelvis_height_min_m,
+                                       float(self.sim.pelvis_pose()[0][2]))
+        # Robot state and the target it was given, both stamped at the start of the tick.
+        self.latency.add_robot(now_ns * 1e-9, robot.link_positions, self._q_target, robot.q)
         self.ticks += 1
         record = TickRecord(
             tick=self.ticks, time_s=t, wall_ns=now_ns, frame=frame if new_frame else None,
@@ -330,10 +335,18 @@ class TeleopLoop:
         self._gravity_mask = (np.ones(29, bool) if gravity_mask is None
                               else np.asarray(gravity_mask, bool))
         self._kd_scale = 1.0
+        if self.cfg.coupling_compensation:
+            # Off-diagonal inertia among the compensated joints, refreshed once per tick.
+            mask = self._gravity_mask
+            coupling = self.sim.actuated_mass_matrix() - np.diag(self.gains.inertia)
+            coupling[~mask, :] = 0.0
+            coupling[:, ~mask] = 0.0
+            self._coupling = coupling / self.gains.inertia[None, :]
 
     def _install_safe(self, state: str, t: float) -> None:
         self._qd_target = np.zeros(29)
         self._kd_scale = 1.0
+        self._coupling[:] = 0.0
         if state == "waiting":
             self._q_target = self.default_pose.copy()
             if self.base_mode == "harness":
@@ -350,12 +363,17 @@ class TeleopLoop:
     def _physics_step(self) -> np.ndarray:
         sim = self.sim
         eta = self._eta if self.safety.state == "running" else 0.0
-        torque = pd_torque(sim.q, sim.qd, self._q_target, self._qd_target, self._kp,
-                           self._kd * self._kd_scale, eta, sim.effort_limit)
+        pd = pd_torque(sim.q, sim.qd, self._q_target, self._qd_target, self._kp,
+                       self._kd * self._kd_scale, eta, np.inf)
+        torque = pd
         if self.cfg.gravity_compensation:
             torque = torque + np.where(self._gravity_mask, sim.gravity_torque(), 0.0)
+        if self.cfg.coupling_compensation:
+            # (M - diag M_eff) @ (pd / M_eff): the coupling torque of the commanded accelerations.
+            torque = torque + self._coupling @ pd
+        torque = np.clip(torque, -sim.effort_limit, sim.effort_limit)
         sim.step(torque)
-        return np.clip(torque, -sim.effort_limit, sim.effort_limit)
+        return torque
 
     def _robot_state(self) -> RobotState:
         sim = self.sim

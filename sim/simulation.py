@@ -43,6 +43,7 @@ class G1Sim:
         self.velocity_limit = np.array(
             [g1.motor_for_joint(n).velocity_limit for n in self.joint_names])
         self.tracked_body_ids = np.array([model.body(b).id for b in g1.TRACKED_BODIES])
+        self._full_mass = np.zeros((model.nv, model.nv))
         self._free_qpos = model.joint(FREE_JOINT).qposadr[0] if self.has_free_joint else None
         self._free_dof = model.joint(FREE_JOINT).dofadr[0] if self.has_free_joint else None
         self._mocap = (model.body(HARNESS_BODY).mocapid[0]
@@ -172,6 +173,16 @@ class G1Sim:
             + (a[:, 0] * r[:, 1] - a[:, 1] * r[:, 0]) * g[2]
         )
         return -moment_dot_g * self._subtree_mass
+
+    def actuated_mass_matrix(self) -> np.ndarray:
+        """(29, 29) joint-space inertia of the actuated joints [kg m^2], armature included.
+
+        Uses the mass matrix of the current step (computed by mj_step1), so it costs only the
+        dense copy.
+        """
+        full = self._full_mass
+        mujoco.mj_fullM(self.model, self.data, full)
+        return full[np.ix_(self._dof_adr, self._dof_adr)]
 
     def joint_inertia_diagonal(self) -> np.ndarray:
         """(29,) diagonal of the joint-space inertia matrix in [kg m^2], armature included."""
