@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import copy
 import json
+import os
 import random
 
 import numpy as np
@@ -15,7 +16,9 @@ from server.sources import SyntheticStream
 from server.synthetic import SyntheticOperator
 from server.wire import encode_message
 
-FUZZ = settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+# FUZZ_EXAMPLES=20000 for a long run; the default keeps the suite fast.
+FUZZ = settings(max_examples=int(os.environ.get("FUZZ_EXAMPLES", "300")), deadline=None,
+                suppress_health_check=[HealthCheck.too_slow])
 
 _OPERATOR = SyntheticOperator()
 VALID = {style: json.loads(SyntheticStream(_OPERATOR, source="fz", style=style,
@@ -118,7 +121,8 @@ def _bump_version(msg, rng):
 
 def _wrong_type(msg, rng):
     key = rng.choice(["seq", "capture_ns", "style", "source", "bodies"])
-    junk = {"style": ["x", "OptiTrack", 1], "source": ["a/b", "*", "", 1.5, None]}
+    junk = {"style": ["x", "OptiTrack", 1], "source": ["a/b", "*", "", 1.5, None],
+            "bodies": ["x", 1.5, None, {}, True, [1]]}  # [] would be missing_body
     msg[key] = rng.choice(junk.get(key, ["x", 1.5, None, [], {}, True]))
     return "malformed"
 
