@@ -15,6 +15,7 @@ import base64
 import json
 import os
 import re
+import threading
 import time
 from collections.abc import Iterator
 
@@ -50,6 +51,7 @@ class ReplayWriter:
         self.path = os.fspath(path)
         self.lines = 0
         self._fsync = fsync
+        self._lock = threading.Lock()  # zenoh may call taps from more than one thread
         try:
             self._file = open(self.path, "wb" if overwrite else "xb")  # noqa: SIM115
         except FileExistsError:
@@ -65,7 +67,7 @@ class ReplayWriter:
             os.fsync(self._file.fileno())
 
     def write(self, receive_ns: int, payload: bytes) -> None:
-        """Append one message with its receive time in [ns]."""
+        """Append one message with its receive time in [ns]; thread-safe."""
         payload = bytes(payload)
         if _is_json_object_line(payload):
             line = b'{"receive_ns":%d,"message":%s}' % (int(receive_ns), payload)
@@ -73,12 +75,20 @@ class ReplayWriter:
             line = json.dumps({"receive_ns": int(receive_ns),
                                "raw_b64": base64.b64encode(payload).decode("ascii")},
                               separators=(",", ":")).encode("utf-8")
-        self._put(line)
-        self.lines += 1
+        with self._lock:
+            if self._file.closed:
+                return  # a tap firing after the recording stopped
+            self._put(line)
+            self.lines += 1
+
+    def tap(self, payload: bytes, receive_ns: int, frame=None) -> None:
+        """`FrameStore.add_tap(writer.tap)` records every raw message, rejected ones too."""
+        self.write(receive_ns, payload)
 
     def close(self) -> None:
-        if not self._file.closed:
-            self._file.close()
+        with self._lock:
+            if not self._file.closed:
+                self._file.close()
 
     def __enter__(self) -> ReplayWriter:
         return self

@@ -146,3 +146,23 @@ def test_replay_restamps_capture_time_when_asked(tmp_path):
     assert json.loads(stream.payload(2, capture_ns=123))["capture_ns"] == 123
     assert json.loads(stream.payload(2))["capture_ns"] == json.loads(
         SyntheticStream(OPERATOR, source="mocap").payload(2))["capture_ns"]
+
+
+def test_a_writer_tapped_into_the_store_records_raw_input_for_replay(tmp_path):
+    path = tmp_path / "raw.jsonl"
+    store = FrameStore()
+    stream = SyntheticStream(OPERATOR, source="mocap")
+    with ReplayWriter(path) as writer:
+        store.add_tap(writer.tap)
+        for n in range(5):
+            store.receive(stream.payload(n), 1000 + n)
+        store.receive(b"junk", 2000)
+    store.receive(stream.payload(9), 3000)  # after closing: not recorded, no error
+    assert store.tap_errors == 0
+    recorded = list(read_replay(path))
+    assert recorded == [(1000 + n, stream.payload(n)) for n in range(5)] + [(2000, b"junk")]
+    # Replayed into a fresh store, the same frames and the same rejection come out.
+    again = FrameStore()
+    for receive_ns, payload in recorded:
+        again.receive(payload, receive_ns)
+    assert again.latest("mocap").seq == 4 and again.rejected()["malformed"] == 1
