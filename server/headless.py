@@ -180,8 +180,11 @@ def build_report(loop: TeleopLoop, cfg: HeadlessCfg, wall_s: float, store: Frame
         "tracking": loop.tracking_means(),
         "tracking_by_link": loop.tracking_by_link(),
         "stage_latency_ms": {k: {s: v[s] for s in ("p50", "p99", "max")}
-                             for k, v in loop.timing.summary().items()},
-        "rtf": loop.sim.time / max(wall_s, 1e-9),
+                             for k, v in loop.timing.summary().items()
+                             if k != "sample_to_targets"},
+        "sample_to_targets_ms": {s: loop.timing.summary()["sample_to_targets"][s]
+                                 for s in ("p50", "p99", "max")},
+        "rtf": loop.run_sim_s / max(loop.run_wall_s, 1e-9),
         "deadline_misses": loop.deadline_misses,
         "stalls": loop.stalls,
         "ticks": loop.ticks,

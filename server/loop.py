@@ -117,7 +117,7 @@ class TeleopLoop:
         self.commands = cmd.CommandQueue()
         self.listeners: list[TickListener] = []
         self.source = cfg.source
-        self.timing = StageTimes()
+        self.timing = StageTimes(stages=(*STAGES, "sample_to_targets"))
         self.tuning = updated(Tuning(policy_period_s=cfg.policy_period_s), omega_n=cfg.omega_n,
                               zeta=cfg.zeta, eta=cfg.eta, eta_indirect=cfg.eta_indirect)
         self.safety = SafetyMonitor(cfg.safety)
@@ -131,6 +131,8 @@ class TeleopLoop:
         self.pelvis_height_min_m = float("inf")
         self.deadline_misses = 0
         self.stalls = 0
+        self.run_wall_s = 0.0
+        self.run_sim_s = 0.0
         self._anchor_ns = time.monotonic_ns() if cfg.realtime else 0
         self._build(cfg.policy)
         self._snapshot = self._make_snapshot(None, None, None)
@@ -187,18 +189,31 @@ class TeleopLoop:
                      ) -> None:
         """Run `duration_s` of simulated time as fast as possible."""
         ticks = round(duration_s / self.cfg.policy_period_s)
-        for k in range(ticks):
-            self.tick()
-            if progress is not None and k % 50 == 0:
-                progress(self.sim.time)
+        start = time.monotonic()
+        try:
+            for k in range(ticks):
+                self.tick()
+                if progress is not None and k % 50 == 0:
+                    progress(self.sim.time)
+        finally:
+            self.run_wall_s += time.monotonic() - start
+            self.run_sim_s += ticks * self.cfg.policy_period_s
 
     def run_realtime(self, should_stop: Callable[[], bool]) -> None:
         """Tick on absolute deadlines until `should_stop()`."""
         period_ns = round(self.cfg.policy_period_s * 1e9)
-        k = 0
         self._anchor_ns = time.monotonic_ns() - round(self.sim.time * 1e9)
         start = time.monotonic_ns()
         self._wall_start = start
+        sim_start = self.sim.time
+        try:
+            self._run_paced(should_stop, start, period_ns)
+        finally:
+            self.run_wall_s += (time.monotonic_ns() - self._wall_start) * 1e-9
+            self.run_sim_s += self.sim.time - sim_start
+
+    def _run_paced(self, should_stop: Callable[[], bool], start: int, period_ns: int) -> None:
+        k = 0
         while not should_stop():
             deadline = start + k * period_ns
             now = time.monotonic_ns()
@@ -256,6 +271,9 @@ class TeleopLoop:
                           output.gravity_compensation)
             first_torque = self._physics_step()
             stage["pd_apply"] = self._timed("pd_apply", start)
+            # Sample in hand to new targets applied, without the wait for the tick.
+            self.timing.add("sample_to_targets", round(1e6 * sum(
+                stage[s] for s in ("mapping", "observation", "policy", "pd_apply"))))
             steps_left = self.cfg.decimation - 1
         else:
             self._install_safe(state, t)
