@@ -163,8 +163,9 @@ class TeleopServer:
     def serve_forever(self, out=sys.stdout) -> None:
         """Print where everything is and block until Ctrl-C."""
         cfg = self.cfg
-        lines = [f"ExtremControl server: policy {self.loop.policy.name}, base {self.loop.base_mode},"
-                 f" source {self.loop.source}, dt {cfg.loop.timestep * 1e3:g} ms, "
+        loop = self.loop
+        lines = [f"ExtremControl server: policy {loop.policy.name}, base {loop.base_mode}, "
+                 f"source {loop.source}, dt {cfg.loop.timestep * 1e3:g} ms, "
                  f"policy {cfg.loop.policy_hz:g} Hz",
                  f"  API      http://{cfg.host}:{cfg.api_port}/docs",
                  f"  zenoh    listening on {', '.join(cfg.zenoh.listen) or '(config file)'}"]
