@@ -29,7 +29,7 @@ from controller.tracking import link_errors
 from policies.base import Policy, PolicyInput, RobotState
 from server import commands as cmd
 from server.calibrations import CalibrationStore
-from server.errors import CommandRejected
+from server.errors import CommandRejected, ServerError
 from server.frames import PoseFrame
 from server.latency import LatencyTracker
 from server.policy_registry import make_policy, policy_base_mode
@@ -116,6 +116,8 @@ class TeleopLoop:
         self.calibrations = calibrations
         self.commands = cmd.CommandQueue()
         self.listeners: list[TickListener] = []
+        # Set by the runtime that owns the synthetic operator: motion name -> result dict.
+        self.motion_handler: Callable[[str], dict] | None = None
         self.source = cfg.source
         self.timing = StageTimes(stages=(*STAGES, "sample_to_targets"))
         self.tuning = updated(Tuning(policy_period_s=cfg.policy_period_s), omega_n=cfg.omega_n,
@@ -459,9 +461,13 @@ class TeleopLoop:
             self.safety.resume(fresh, self._mapping is not None)
             self.policy.reset(self._robot_state(), self.default_pose)
             return {"safety": self.safety.state}
-        if isinstance(command, cmd.SetMotion) and hasattr(self.stream, "set_motion"):
-            self.stream.set_motion(command.motion)
-            return {"motion": command.motion}
+        if isinstance(command, cmd.SetMotion):
+            if self.motion_handler is None:
+                raise CommandRejected("this server runs no synthetic operator")
+            try:
+                return self.motion_handler(command.motion)
+            except ServerError as exc:
+                raise CommandRejected(str(exc)) from None
         raise CommandRejected(f"{type(command).__name__} is not supported by this server")
 
     def _store(self) -> CalibrationStore:

@@ -22,7 +22,7 @@ from server.ingest import FrameStore, ZenohIngest
 from server.loop import LoopCfg, TeleopLoop
 from server.sources import ReplayStream, SyntheticStream, ZenohPublisherThread
 from server.state_out import StatePublisher
-from server.synthetic import SyntheticOperator
+from server.synthetic import MOTIONS, MotionCfg, SwitchableOperator, SyntheticOperator
 from server.zenoh_cfg import ZenohCfg
 
 
@@ -97,6 +97,7 @@ class TeleopServer:
             self.publisher = ZenohPublisherThread(stream, ZenohCfg(
                 mode=cfg.zenoh.mode, listen=[], connect=list(cfg.zenoh.listen)))
         self.loop = TeleopLoop(cfg.loop, self.store, calibrations=self.calibrations)
+        self.loop.motion_handler = self.set_motion
         if cfg.calibration_file:
             self.loop.load_calibration_file(cfg.calibration_file)
         if cfg.publish_state:
@@ -116,12 +117,26 @@ class TeleopServer:
     def _operator_stream(self):
         source = self.cfg.loop.source
         if source == "synthetic":
-            operator = SyntheticOperator(self.cfg.operator.body, self.cfg.operator.motion)
-            return SyntheticStream(operator, source="synthetic", style=self.cfg.operator.style,
+            self.operator = SwitchableOperator(
+                SyntheticOperator(self.cfg.operator.body, self.cfg.operator.motion))
+            return SyntheticStream(self.operator, source="synthetic",
+                                   style=self.cfg.operator.style,
                                    rate_hz=self.cfg.operator.rate_hz)
         if source.startswith("replay:"):
             return ReplayStream(source.removeprefix("replay:"))
         return None
+
+    def set_motion(self, motion: str) -> dict:
+        """Switch the synthetic operator's motion (called by the loop on a SetMotion command)."""
+        if getattr(self, "operator", None) is None:
+            raise ServerError("no synthetic operator runs in this server")
+        if motion not in MOTIONS:
+            raise ServerError(f"unknown motion {motion!r}; choose one of {', '.join(MOTIONS)}")
+        current = self.operator.motion
+        self.operator.switch(MotionCfg(motion=motion, frequency_hz=current.frequency_hz,
+                                       amplitude_m=current.amplitude_m, calibration_s=0.0,
+                                       blend_s=1.0))
+        return {"motion": motion}
 
     def _spawn(self, name: str, target) -> None:
         thread = threading.Thread(target=target, name=name, daemon=True)

@@ -265,3 +265,53 @@ class SyntheticOperator:
         """The six tracked links only: positions (6, 3), quats (6, 4)."""
         positions, quats = self.tracker_poses(t)
         return positions[:6], quats[:6]
+
+
+class SwitchableOperator:
+    """A synthetic operator whose motion can change while it streams.
+
+    The new motion starts from its calibration pose at the switch time; the poses blend from the
+    old motion over `blend_s` so the robot never sees a jump.
+
+    Args:
+        operator: The starting operator.
+        blend_s: Blend duration in [s].
+    """
+
+    def __init__(self, operator: SyntheticOperator, blend_s: float = 1.0):
+        self.body = operator.body
+        self._current, self._start_s = operator, 0.0
+        self._previous: tuple[SyntheticOperator, float] | None = None
+        self._switch_s = -np.inf
+        self.blend_s = blend_s
+        self._last_t = 0.0
+
+    @property
+    def motion(self) -> MotionCfg:
+        return self._current.motion
+
+    def switch(self, motion: MotionCfg, at_s: float | None = None) -> None:
+        """Start `motion` at stream time `at_s` (default: the last time poses were asked for)."""
+        at = self._last_t if at_s is None else at_s
+        self._previous = (self._current, self._start_s)
+        self._current = SyntheticOperator(self.body, motion)
+        self._start_s, self._switch_s = at, at
+
+    def tracker_poses(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        self._last_t = max(self._last_t, t)
+        positions, quats = self._current.tracker_poses(max(t - self._start_s, 0.0))
+        w = (t - self._switch_s) / self.blend_s if self.blend_s > 0 else 1.0
+        if self._previous is None or w >= 1.0:
+            return positions, quats
+        old, old_start = self._previous
+        old_positions, old_quats = old.tracker_poses(t - old_start)
+        w = _smoothstep(w)
+        # Normalised linear blend of quaternions on the same hemisphere (close to slerp here).
+        sign = np.sign(np.sum(old_quats * quats, axis=-1, keepdims=True))
+        blended = (1 - w) * old_quats * np.where(sign == 0, 1, sign) + w * quats
+        blended /= np.linalg.norm(blended, axis=-1, keepdims=True)
+        return (1 - w) * old_positions + w * positions, blended
+
+    def link_poses(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        positions, quats = self.tracker_poses(t)
+        return positions[:6], quats[:6]

@@ -87,3 +87,10 @@ def test_calibrate_save_and_load_over_http(api):
 def test_openapi_is_served(api):
     spec = api.get("/openapi.json").json()
     assert "/api/tuning" in spec["paths"] and "/api/calibrate" in spec["paths"]
+
+
+def test_synthetic_motion_can_be_switched_and_unknown_motions_are_refused(api):
+    assert api.post("/api/motion", json={"motion": "squat"}).status_code == 200
+    response = api.post("/api/motion", json={"motion": "moonwalk"})
+    assert response.status_code == 422 and "unknown motion" in response.json()["detail"]
+    assert api.post("/api/motion", json={"motion": "reciprocate"}).status_code == 200
