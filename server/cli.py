@@ -51,6 +51,24 @@ def _add_bench(commands: argparse._SubParsersAction) -> None:
 
     m.set_defaults(run=run)
     _add_bench_ingest(benches)
+    _add_bench_server(benches)
+
+
+def _add_bench_server(benches: argparse._SubParsersAction) -> None:
+    p = benches.add_parser("server", help="real-time factor, latency and memory of the server")
+    p.add_argument("--json", default="-", metavar="FILE", help="output file, '-' for stdout")
+    p.add_argument("--duration", type=float, default=20.0, help="seconds per run")
+    p.add_argument("--memory-minutes", type=float, default=0.0,
+                   help="also run this many minutes in real time, sampling resident memory")
+
+    def run(args: argparse.Namespace) -> int:
+        from server.bench_mapping import write_json
+        from server.bench_server import run_server_benchmark
+
+        write_json(run_server_benchmark(args.duration, args.memory_minutes), args.json)
+        return 0
+
+    p.set_defaults(run=run)
 
 
 def _add_bench_ingest(benches: argparse._SubParsersAction) -> None:
