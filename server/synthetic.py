@@ -17,7 +17,7 @@ from typing import Literal
 
 import numpy as np
 
-from controller.quaternion import quat_from_axis_angle, quat_from_yaw, quat_mul
+from controller.quaternion import quat_from_axis_angle, quat_mul
 
 Motion = Literal["calibration", "reciprocate", "reach", "squat", "step", "walk", "turn",
                  "walk_turn"]
@@ -225,35 +225,41 @@ class SyntheticOperator:
             x, y = 0.5 * (x + mid[0]), 0.5 * (y + mid[1])
             sway = 0.02 * e * math.sin(w * tm if m.motion == "step" else
                                        2 * math.pi * tm / self.STEP_PERIOD_S)
-        heading = quat_from_yaw(yaw)
-        rot = np.array([[math.cos(yaw), -math.sin(yaw), 0.0], [math.sin(yaw), math.cos(yaw), 0.0],
-                        [0.0, 0.0, 1.0]])
-        pelvis = np.array([x, y, pelvis_h]) + rot @ np.array([0.0, sway, 0.0])
+        # Scalar arithmetic: this runs for every message of a 120 Hz stream.
+        c, si = math.cos(yaw), math.sin(yaw)
+        px, py, pz = x - si * sway, y + c * sway, pelvis_h
 
-        torso_q = quat_mul(heading, quat_from_axis_angle(np.array([0.0, 1.0, 0.0]), lean))
-        up = np.array([math.sin(lean), 0.0, math.cos(lean)])
-        chest = pelvis + rot @ (np.array([0.10, 0.0, 0.0]) + up * (0.72 - 0.53) * b.height_m)
-        head = pelvis + rot @ (np.array([0.08, 0.0, 0.0]) + up * (0.93 - 0.53) * b.height_m)
+        def world(fx: float, fy: float, fz: float) -> tuple[float, float, float]:
+            """A point given in the heading frame at the pelvis, in the world."""
+            return px + c * fx - si * fy, py + si * fx + c * fy, pz + fz
+
+        up_x, up_z = math.sin(lean), math.cos(lean)
+        chest = world(0.10 + up_x * 0.19 * b.height_m, 0.0, up_z * 0.19 * b.height_m)
+        head = world(0.08 + up_x * 0.40 * b.height_m, 0.0, up_z * 0.40 * b.height_m)
         shoulder_z = b.shoulder_height_m - b.pelvis_height_m
-        shoulders = [pelvis + rot @ (up * shoulder_z + np.array([0.0, s * b.shoulder_half_width_m,
-                                                                  0.0])) for s in (+1, -1)]
-
         hands = []
-        for side, shoulder in zip((+1, -1), shoulders, strict=True):
-            offset = np.array([b.arm_length_m, 0.0, 0.0])
+        for side in (+1, -1):
+            ox, oy, oz = b.arm_length_m, 0.0, 0.0
             if m.motion == "reciprocate" and side < 0:
-                offset = offset + np.array([0.0, 0.0, e * m.amplitude_m * math.sin(w * tm)])
+                oz += e * m.amplitude_m * math.sin(w * tm)
             elif m.motion == "reach":
-                f = (0.23, 0.31) if side > 0 else (0.27, 0.19)
-                offset = offset + e * np.array([
-                    -0.12 * (1 - math.cos(2 * math.pi * f[0] * tm)),
-                    side * 0.08 * math.sin(2 * math.pi * f[1] * tm),
-                    0.10 * math.sin(2 * math.pi * f[0] * tm + side)])
-            hands.append(shoulder + rot @ offset)
+                f0, f1 = (0.23, 0.31) if side > 0 else (0.27, 0.19)
+                ox += e * -0.12 * (1 - math.cos(2 * math.pi * f0 * tm))
+                oy += e * side * 0.08 * math.sin(2 * math.pi * f1 * tm)
+                oz += e * 0.10 * math.sin(2 * math.pi * f0 * tm + side)
+            hands.append(world(up_x * shoulder_z + ox, side * b.shoulder_half_width_m + oy,
+                               up_z * shoulder_z + oz))
 
-        positions = np.stack([pelvis, chest, hands[0], hands[1], left_foot, right_foot, head])
-        quats = np.stack([heading, torso_q, heading, heading, quat_from_yaw(left_yaw),
-                          quat_from_yaw(right_yaw), torso_q])
+        positions = np.array([(px, py, pz), chest, hands[0], hands[1], left_foot, right_foot,
+                              head])
+        hw, hz = math.cos(0.5 * yaw), math.sin(0.5 * yaw)
+        lw, ly = math.cos(0.5 * lean), math.sin(0.5 * lean)
+        heading = (hw, 0.0, 0.0, hz)
+        torso = (hw * lw, -hz * ly, hw * ly, hz * lw)  # heading * rotation about y by lean
+        quats = np.array([heading, torso, heading, heading,
+                          (math.cos(0.5 * left_yaw), 0.0, 0.0, math.sin(0.5 * left_yaw)),
+                          (math.cos(0.5 * right_yaw), 0.0, 0.0, math.sin(0.5 * right_yaw)),
+                          torso])
         return positions, quats
 
     def tracker_poses(self, t: float) -> tuple[np.ndarray, np.ndarray]:
