@@ -24,7 +24,6 @@ import numpy as np
 from controller.calibration import MappingCalibration, calibrate
 from controller.errors import CalibrationError, DelayEstimationError
 from controller.mapping import CartesianMapping
-from controller.pd import pd_torque
 from controller.tracking import link_errors
 from policies.base import Policy, PolicyInput, RobotState
 from server import commands as cmd
@@ -381,17 +380,21 @@ class TeleopLoop:
         self._frozen = None
 
     def _physics_step(self) -> np.ndarray:
+        """One physics step under the PD law τ = kp(q_t − q) − kd q̇ + η kd q̇_t, plus the
+        model-based torques the policy asked for, clipped to the effort limits."""
         sim = self.sim
+        data = sim.data
+        kd = self._kd * self._kd_scale
         eta = self._eta if self.safety.state == "running" else 0.0
-        pd = pd_torque(sim.q, sim.qd, self._q_target, self._qd_target, self._kp,
-                       self._kd * self._kd_scale, eta, np.inf)
+        pd = (self._kp * (self._q_target - data.qpos[sim.qpos_address])
+              - kd * (data.qvel[sim.dof_address] - eta * self._qd_target))
         torque = pd
         if self.cfg.gravity_compensation:
-            torque = torque + np.where(self._gravity_mask, sim.gravity_torque(), 0.0)
+            torque = torque + self._gravity_mask * sim.gravity_torque()
         if self.cfg.coupling_compensation:
             # (M - diag M_eff) @ (pd / M_eff): the coupling torque of the commanded accelerations.
             torque = torque + self._coupling @ pd
-        torque = np.clip(torque, -sim.effort_limit, sim.effort_limit)
+        np.clip(torque, -sim.effort_limit, sim.effort_limit, out=torque)
         sim.step(torque)
         return torque
 

@@ -163,15 +163,14 @@ class G1Sim:
         distal subtree depends on joint i), at a fraction of the cost.
         """
         data = self.data
-        # Only gravity's z component is non-zero in practice, but stay general: (a x r) . g.
         r = data.subtree_com[self._joint_body] - data.xanchor[self._joint_ids]
         a = data.xaxis[self._joint_ids]
+        # (a x r) . g with g along -z in every model we build; keep x/y for generality.
         g = self.model.opt.gravity
-        moment_dot_g = (
-            (a[:, 1] * r[:, 2] - a[:, 2] * r[:, 1]) * g[0]
-            + (a[:, 2] * r[:, 0] - a[:, 0] * r[:, 2]) * g[1]
-            + (a[:, 0] * r[:, 1] - a[:, 1] * r[:, 0]) * g[2]
-        )
+        moment_dot_g = (a[:, 0] * r[:, 1] - a[:, 1] * r[:, 0]) * g[2]
+        if g[0] or g[1]:
+            moment_dot_g += ((a[:, 1] * r[:, 2] - a[:, 2] * r[:, 1]) * g[0]
+                             + (a[:, 2] * r[:, 0] - a[:, 0] * r[:, 2]) * g[1])
         return -moment_dot_g * self._subtree_mass
 
     def actuated_mass_matrix(self) -> np.ndarray:
