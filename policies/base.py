@@ -90,6 +90,9 @@ class Policy(ABC):
         gains: Per-joint (kp, kd) it carries (a checkpoint's own), or None to use the server's
             gains from ω_n; where given, ω_n does not change them.
         gain_mask: (29,) bool, which joints `gains` applies to (None: all).
+        feedforward_mask: (29,) bool, joints on which the server's velocity feedforward (eta)
+            may act; elsewhere eta is 0, as for joints driven by a network trained without
+            feedforward (None: all joints, the server's own per-joint eta).
     """
 
     name: str = "policy"
@@ -97,6 +100,7 @@ class Policy(ABC):
     policy_period_s: float = 0.02
     gains: tuple[np.ndarray, np.ndarray] | None = None
     gain_mask: np.ndarray | None = None
+    feedforward_mask: np.ndarray | None = None
 
     def __init__(self, joint_names: list[str] | tuple[str, ...]):
         self.joint_names = tuple(joint_names)
