@@ -89,6 +89,13 @@ class ArmIK:
         elbows = np.array(["elbow" in n for n in self.joint_names]).reshape(2, -1)
         self._nominal = self.data.qpos[self._qpos] - self.cfg.elbow_bend_rad * elbows
         self.data.qpos[self._qpos] = self._nominal
+        self._com_data = mujoco.MjData(model)
+        self._com_data.qpos[:] = self.data.qpos
+        mujoco.mj_comPos(model, self.data)
+        #: Height of the whole-body centre of mass above the floor in the keyframe [m].
+        self.com_height_m = float(self.data.subtree_com[0, 2])
+        self._arm_roots = model.jnt_bodyid[ids].reshape(2, -1)[:, 0]  # the shoulder links
+        self._arm_mass = model.body_subtreemass[self._arm_roots]
         self._jacp = np.zeros((3, model.nv))
         self._jacr = np.zeros((3, model.nv))
 
@@ -100,6 +107,20 @@ class ArmIK:
     def q(self) -> np.ndarray:
         """(14,) arm joint angles of the last solution [rad], `joint_names` order."""
         return self.data.qpos[self._qpos.ravel()].copy()
+
+    def com_shift(self, arm_q: np.ndarray, reference_q: np.ndarray) -> np.ndarray:
+        """Whole-body centre-of-mass shift (3,) [m] in the torso frame when the arms move from
+        `reference_q` to `arm_q` (both (14,) [rad], `joint_names` order)."""
+        model, data = self.model, self._com_data
+        shifts = []
+        for q in (arm_q, reference_q):
+            data.qpos[self._qpos.ravel()] = q
+            mujoco.mj_kinematics(model, data)
+            mujoco.mj_comPos(model, data)
+            moment = self._arm_mass @ data.subtree_com[self._arm_roots]
+            shifts.append(moment)
+        world = (shifts[0] - shifts[1]) / model.body_subtreemass[0]
+        return quat_apply(quat_conjugate(self._torso_quat), world)
 
     def hand_poses(self) -> tuple[np.ndarray, np.ndarray]:
         """Hands in the torso frame at the last solution: positions (2, 3) [m], quats (2, 4)."""

@@ -26,7 +26,13 @@ import mujoco
 import numpy as np
 
 from controller.links import LEFT_HAND, PELVIS, RIGHT_HAND, TORSO
-from controller.quaternion import quat_apply, quat_conjugate, quat_mul, yaw_of
+from controller.quaternion import (
+    quat_apply,
+    quat_conjugate,
+    quat_from_axis_angle,
+    quat_mul,
+    yaw_of,
+)
 from policies.arm_ik import ArmIK, ArmIKCfg
 from policies.base import Policy, PolicyInput, PolicyOutput, RobotState
 from policies.errors import PolicyError
@@ -34,6 +40,10 @@ from policies.locomotion import LocomotionCfg, LocomotionNet
 from sim import g1
 
 __all__ = ["LocoIKCfg", "LocoIKObservation", "LocoIKPolicy"]
+
+
+_X = np.array([1.0, 0.0, 0.0])
+_Y = np.array([0.0, 1.0, 0.0])
 
 
 def _wrap(angle: float) -> float:
@@ -70,6 +80,14 @@ class LocoIKCfg:
         stand with the arms stretched forward, which "torso" passes on to the hands (8.7 cm in
         the pelvis frame, where E_l_pos is measured); "pelvis" compensates it with the arms.
         Driving the waist from the torso target instead made the network fall within 1.3 s.
+    balance_tilt: Tell the network where the arms put the centre of mass. It was trained with
+        its own arms near its default pose; stretched forward they move the whole-body CoM
+        ~3.7 cm forward, and the net then walks ~0.35 m/s faster than commanded, cannot walk
+        backwards and circles when turning. The pelvis orientation it observes is tilted by
+        atan(CoM shift / CoM height) (pitch and roll, ~0.05 rad for arms forward), so that it
+        leans against the shift as it would against a real tilt. Measured with the arms held
+        forward, 10 s: 0.1 m/s -> 0.08 m/s (was 0.35), -0.2 m/s -> -0.13 m/s (was +0.15),
+        turning 0.3 rad/s in place drifts 0.05 m (was 2 m).
     """
 
     locomotion: LocomotionCfg = field(default_factory=LocomotionCfg)
@@ -86,6 +104,7 @@ class LocoIKCfg:
     max_yaw_rate: float = 1.0
     arm_observation: Literal["own_targets", "measured"] = "own_targets"
     arm_frame: Literal["torso", "pelvis"] = "pelvis"
+    balance_tilt: bool = True
 
 
 @dataclass(frozen=True)
@@ -184,6 +203,11 @@ class LocoIKPolicy(Policy):
         limits = np.array([cfg.max_forward_mps, cfg.max_lateral_mps, cfg.max_yaw_rate])
         return np.clip(intent + self._integral, -limits, limits)
 
+    def _own_arm_targets(self) -> np.ndarray:
+        targets = np.empty(len(self.joint_names))
+        targets[self._perm] = self.net.targets(self.net.last_action)
+        return targets[self._arm_index]
+
     def observe(self, inputs: PolicyInput) -> LocoIKObservation:
         state = inputs.state
         positions = np.asarray(inputs.target_positions, float)
@@ -195,8 +219,16 @@ class LocoIKPolicy(Policy):
         if self.cfg.arm_observation == "own_targets":
             q[self._net_arms] = self.net.targets(self.net.last_action)[self._net_arms]
             qd[self._net_arms] = 0.0
-        network_input = self.net.observation(q, qd, state.pelvis_quat,
-                                             state.pelvis_angular_velocity, command)
+        pelvis_quat = np.asarray(state.pelvis_quat, float)
+        if self.cfg.balance_tilt:
+            shift = self.ik.com_shift(np.asarray(state.q, float)[self._arm_index],
+                                      self._own_arm_targets())
+            h = self.ik.com_height_m
+            pitch, roll = np.arctan2(shift[0], h), -np.arctan2(shift[1], h)
+            pelvis_quat = quat_mul(quat_mul(pelvis_quat, quat_from_axis_angle(_Y, pitch)),
+                                   quat_from_axis_angle(_X, roll))
+        network_input = self.net.observation(q, qd, pelvis_quat, state.pelvis_angular_velocity,
+                                             command)
         hands = [LEFT_HAND, RIGHT_HAND]
         if self.cfg.arm_frame == "torso":
             frame_p, frame_q = positions[TORSO], quats[TORSO]
