@@ -49,6 +49,19 @@ def _add_bench(commands: argparse._SubParsersAction) -> None:
 
     m.set_defaults(run=run)
 
+    pol = benches.add_parser("policy", help="inference latency: the paper's MLP (ONNX and "
+                             "TorchScript, 1 and default threads) and the holosoma nets")
+    pol.add_argument("--json", default="-", metavar="FILE", help="output file, '-' for stdout")
+    pol.add_argument("--calls", type=int, default=2000, help="timed calls per case")
+
+    def run_policy(args: argparse.Namespace) -> int:
+        from server.bench_policy import run_policy_benchmark, write_json
+
+        write_json(run_policy_benchmark(calls=args.calls), args.json)
+        return 0
+
+    pol.set_defaults(run=run_policy)
+
 
 _COMMANDS: tuple[Callable[[argparse._SubParsersAction], None], ...] = (_add_stand, _add_bench)
 

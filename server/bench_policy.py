@@ -1,0 +1,131 @@
+"""`extremcontrol bench policy`: inference latency of the networks the loop runs.
+
+The paper's policy MLP [1024, 512, 256] (ReLU) on the student observation, exported by
+`policies.export_checkpoint` to TorchScript and ONNX and timed through `load_checkpoint`'s
+runners, single-threaded and with each runtime's default thread count; and the holosoma
+locomotion nets (ONNX) as `policies.locomotion` runs them. Each case: warm-up calls, then
+`calls` timed calls of one observation each; p50 / p99 / max in microseconds.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+HIDDEN = (1024, 512, 256)
+TARGET_P99_US = 1000.0
+_WARMUP = 50
+
+
+def paper_mlp(inputs: int, outputs: int, hidden=HIDDEN, seed: int = 0):
+    """The paper's actor: an MLP with ReLU, random weights (timing does not depend on them)."""
+    import torch
+
+    torch.manual_seed(seed)
+    layers, width = [], inputs
+    for size in hidden:
+        layers += [torch.nn.Linear(width, size), torch.nn.ReLU()]
+        width = size
+    layers.append(torch.nn.Linear(width, outputs))
+    return torch.nn.Sequential(*layers)
+
+
+def _time(run, obs: np.ndarray, calls: int) -> dict[str, float]:
+    for _ in range(_WARMUP):
+        run(obs)
+    samples = np.empty(calls)
+    for i in range(calls):
+        start = time.perf_counter_ns()
+        run(obs)
+        samples[i] = time.perf_counter_ns() - start
+    us = samples / 1e3
+    return {"p50_us": float(np.median(us)), "p99_us": float(np.percentile(us, 99)),
+            "max_us": float(us.max()), "calls": calls}
+
+
+def run_policy_benchmark(calls: int = 2000, progress: bool = True) -> dict[str, object]:
+    """Time every case; returns the JSON-ready result."""
+    import torch
+
+    from policies.checkpoint import CheckpointMetadata, export_checkpoint, load_checkpoint
+    from policies.locomotion import HOLOSOMA_MODELS, LocomotionCfg, LocomotionNet
+    from policies.observation import student_layout
+    from sim.g1 import STANDING_POSE
+    from sim.model import G1ModelCfg
+    from sim.simulation import G1Sim
+
+    if calls < 100:
+        raise ValueError(f"calls must be at least 100 for a p99, got {calls}")
+    default_threads = torch.get_num_threads()
+    sim = G1Sim(G1ModelCfg(floor=False))
+    joints = list(sim.joint_names)
+    layout = student_layout()
+    metadata = CheckpointMetadata(
+        joint_names=joints, default_pose=sim.pose_vector(STANDING_POSE).tolist(),
+        action_scale=0.25,
+        kp=[40.0] * len(joints), kd=[2.0] * len(joints),
+        observation={"name": layout.name, "version": layout.version, "size": layout.size})
+    rng = np.random.default_rng(0)
+    obs = rng.standard_normal(layout.size).astype(np.float32)
+    cases: dict[str, dict] = {}
+    bar = tqdm(total=6 + 2 * len(HOLOSOMA_MODELS), desc="policy bench", disable=not progress,
+               file=sys.stderr, leave=False)
+    with tempfile.TemporaryDirectory() as tmp:
+        mlp = paper_mlp(layout.size, len(joints))
+        for suffix, runtime in ((".onnx", "onnx"), (".pt", "torchscript")):
+            path = export_checkpoint(mlp, Path(tmp) / f"mlp{suffix}", metadata)
+            for label, threads in (("1_thread", 1), ("default_threads", 0)):
+                if runtime == "torchscript":
+                    torch.set_num_threads(1 if threads == 1 else default_threads)
+                loaded = load_checkpoint(path, joints, threads=threads)
+                cases[f"mlp_{runtime}_{label}"] = _time(loaded.run, obs, calls)
+                bar.update()
+        with torch.inference_mode():
+            eager = mlp.eval()
+            tensor = torch.from_numpy(obs[None])
+            torch.set_num_threads(1)
+            cases["mlp_torch_eager_1_thread"] = _time(lambda _: eager(tensor), obs, calls)
+            bar.update()
+            torch.set_num_threads(default_threads)
+            cases["mlp_torch_eager_default_threads"] = _time(lambda _: eager(tensor), obs, calls)
+            bar.update()
+    for model in HOLOSOMA_MODELS:
+        for label, threads in (("1_thread", 1), ("default_threads", 0)):
+            try:
+                net = LocomotionNet(LocomotionCfg(model=model, intra_op_threads=threads))
+            except ValueError as exc:  # holosoma-inference not installed
+                cases[f"holosoma_{model}_{label}"] = {"skipped": str(exc)}
+            else:
+                x = np.zeros(100, np.float32)
+                cases[f"holosoma_{model}_{label}"] = _time(net.infer, x, calls)
+            bar.update()
+    bar.close()
+    best = min(v["p99_us"] for k, v in cases.items() if k.startswith("mlp_") and "p99_us" in v)
+    return {
+        "benchmark": "policy",
+        "mlp_hidden": list(HIDDEN),
+        "observation": layout.describe() | {"terms": None},
+        "actions": len(joints),
+        "torch_default_threads": default_threads,
+        "cases": cases,
+        "target_p99_us": TARGET_P99_US,
+        "mlp_best_p99_us": best,
+        "meets_target": bool(best <= TARGET_P99_US),
+    }
+
+
+def write_json(result: dict, destination: str) -> None:
+    """Print to stdout ('-') or write a file atomically."""
+    text = json.dumps(result, indent=2)
+    if destination == "-":
+        print(text)
+        return
+    tmp = Path(destination + ".tmp")
+    tmp.write_text(text + "\n")
+    tmp.replace(destination)
