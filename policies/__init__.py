@@ -1,6 +1,81 @@
-"""Policies (observation in, joint position targets out) and the solvers they use."""
+"""Policies (observation in, joint position targets out), the paper's observation, checkpoints,
+the holosoma locomotion networks and the solvers they use."""
 
+from policies.arm_ik import ArmIK, ArmIKCfg
 from policies.base import Policy, PolicyInput, PolicyOutput, RobotState
+from policies.checkpoint import (
+    CheckpointMetadata,
+    CheckpointPolicy,
+    LoadedCheckpoint,
+    export_checkpoint,
+    load_checkpoint,
+)
+from policies.contact import contact_force_share, contact_probability, measured_force_share
+from policies.errors import CheckpointError, ObservationError, PolicyError
 from policies.ik_solver import IKCfg, LinkIK
+from policies.loco_ik import LocoIKCfg, LocoIKObservation, LocoIKPolicy
+from policies.locomotion import (
+    HOLOSOMA_DEFAULT_POSE,
+    HOLOSOMA_MODELS,
+    LocomotionCfg,
+    LocomotionNet,
+    holosoma_model_path,
+)
+from policies.observation import (
+    LAYOUT_VERSION,
+    ObservationInputs,
+    ObservationLayout,
+    ObsTerm,
+    observation_terms,
+    student_layout,
+    teacher_layout,
+)
+from policies.rollout import (
+    RolloutCfg,
+    RolloutResult,
+    foot_contact_forces,
+    robot_state,
+    run_rollout,
+)
 
-__all__ = ["IKCfg", "LinkIK", "Policy", "PolicyInput", "PolicyOutput", "RobotState"]
+__all__ = [
+    "ArmIK",
+    "ArmIKCfg",
+    "CheckpointError",
+    "CheckpointMetadata",
+    "CheckpointPolicy",
+    "HOLOSOMA_DEFAULT_POSE",
+    "HOLOSOMA_MODELS",
+    "IKCfg",
+    "LAYOUT_VERSION",
+    "LinkIK",
+    "LoadedCheckpoint",
+    "LocoIKCfg",
+    "LocoIKObservation",
+    "LocoIKPolicy",
+    "LocomotionCfg",
+    "LocomotionNet",
+    "ObsTerm",
+    "ObservationError",
+    "ObservationInputs",
+    "ObservationLayout",
+    "Policy",
+    "PolicyError",
+    "PolicyInput",
+    "PolicyOutput",
+    "RobotState",
+    "RolloutCfg",
+    "RolloutResult",
+    "contact_force_share",
+    "contact_probability",
+    "export_checkpoint",
+    "foot_contact_forces",
+    "holosoma_model_path",
+    "load_checkpoint",
+    "measured_force_share",
+    "observation_terms",
+    "robot_state",
+    "run_rollout",
+    "student_layout",
+    "teacher_layout",
+]

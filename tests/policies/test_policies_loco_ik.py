@@ -1,0 +1,143 @@
+"""`loco-ik` in free base: the holosoma net on legs and waist, arm IK on the mapped hands.
+
+Headless, lock-step (`policies.rollout`), the synthetic operator mapped through the Cartesian
+mapping calibrated on the G1's calibration pose. Thresholds are the issue's (the paper's robot
+reached E_pos 0.07-0.34 m). Errors are computed with `controller.tracking_errors`, which is
+tested against its definition in tests/controller.
+"""
+
+from __future__ import annotations
+
+import time
+
+import mujoco
+import numpy as np
+import pytest
+
+pytest.importorskip("holosoma_inference")
+
+from controller import CartesianMapping, calibrate, tracking_errors  # noqa: E402
+from policies.arm_ik import ArmIK  # noqa: E402
+from policies.base import PolicyInput  # noqa: E402
+from policies.loco_ik import LocoIKPolicy  # noqa: E402
+from policies.rollout import RolloutCfg, robot_state, run_rollout  # noqa: E402
+from server.synthetic import HumanBody, MotionCfg, SyntheticOperator  # noqa: E402
+from sim import G1ModelCfg, G1Sim, build_g1_model, g1, robot_calibration_pose  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def ik_model():
+    return build_g1_model(G1ModelCfg(base_mode="free", floor=False))
+
+
+def run_motion(motion: str, duration_s: float, timestep: float = 0.005):
+    sim = G1Sim(G1ModelCfg(base_mode="free", timestep=timestep))
+    operator = SyntheticOperator(HumanBody(), MotionCfg(motion=motion))
+    mapping = CartesianMapping(calibrate(*operator.link_poses(0.0), robot_calibration_pose()))
+    policy = LocoIKPolicy(sim.joint_names)
+    start = time.perf_counter()
+    result = run_rollout(sim, policy, lambda t: mapping(*operator.link_poses(t)),
+                         RolloutCfg(duration_s=duration_s))
+    print(f"{motion}: {duration_s} s simulated in {time.perf_counter() - start:.1f} s")
+    return result
+
+
+def errors(result, links):
+    return tracking_errors(result.link_positions, result.link_quats, result.target_positions,
+                           result.target_quats, links=links)
+
+
+def support_switches(foot_forces: np.ndarray, threshold_n: float = 30.0) -> int:
+    """How often single support passes from one foot to the other."""
+    contact = foot_forces > threshold_n
+    single = contact[:, 0] ^ contact[:, 1]
+    side = np.where(contact[:, 0], 1, -1)[single]
+    return int(np.sum(side[1:] != side[:-1]))
+
+
+def test_arm_ik_reaches_poses_of_the_arm_itself(ik_model):
+    # Targets from forward kinematics of a known arm configuration (an independent MjData).
+    ik = ArmIK(ik_model)
+    data = mujoco.MjData(ik_model)
+    mujoco.mj_resetDataKeyframe(ik_model, data, ik_model.key("calibration").id)
+    rng = np.random.default_rng(3)
+    ids = [ik_model.joint(n).qposadr[0] for n in ik.joint_names]
+    data.qpos[ids] = ik.q + rng.uniform(-0.4, 0.4, 14)
+    mujoco.mj_kinematics(ik_model, data)
+    torso = ik_model.body("torso_link").id
+    hands = [ik_model.body(b).id for b in g1.TRACKED_BODIES[2:4]]
+    rot = data.xmat[torso].reshape(3, 3)
+    positions = (data.xpos[hands] - data.xpos[torso]) @ rot  # rows: R^T (p - p_torso)
+    quats = np.zeros((2, 4))
+    for k, body in enumerate(hands):
+        rel = rot.T @ data.xmat[body].reshape(3, 3)
+        mujoco.mju_mat2Quat(quats[k], rel.ravel())
+    for _ in range(50):  # one second of policy ticks
+        ik.solve(positions, quats)
+    got_p, got_q = ik.hand_poses()
+    np.testing.assert_allclose(got_p, positions, atol=1e-3)
+    assert np.all(np.abs(np.sum(got_q * quats, axis=1)) > np.cos(0.01 / 2))
+
+
+def test_it_carries_the_networks_gains_and_masks():
+    sim = G1Sim(G1ModelCfg(timestep=0.005))
+    policy = LocoIKPolicy(sim.joint_names)
+    arms = np.array([g1.joint_group(n) == "arms" for n in sim.joint_names])
+    assert policy.name == "loco-ik" and policy.base_mode == "free"
+    np.testing.assert_array_equal(policy.gain_mask, ~arms)
+    np.testing.assert_allclose(policy.gains[0][~arms], policy.net.kp[~arms[policy._perm]])
+    np.testing.assert_array_equal(policy.feedforward_mask, arms)  # eta on the arms only
+    policy.reset(robot_state(sim), sim.q)
+    p, q = sim.link_poses()
+    out = policy.act(policy.observe(PolicyInput(state=robot_state(sim), target_positions=p,
+                                                target_quats=q, policy_period_s=0.02)))
+    np.testing.assert_array_equal(out.gravity_compensation, arms)
+
+
+def test_a_still_operator_freezes_the_gait_and_a_walking_one_is_followed_in_heading_frame():
+    sim = G1Sim(G1ModelCfg(timestep=0.005))
+    policy = LocoIKPolicy(sim.joint_names)
+    state = robot_state(sim)
+    policy.reset(state, sim.q)
+    p, q = sim.link_poses()
+    for _ in range(3):
+        obs = policy.observe(PolicyInput(state=state, target_positions=p, target_quats=q,
+                                         policy_period_s=0.02))
+    np.testing.assert_array_equal(obs.command, 0.0)
+    np.testing.assert_allclose(policy.net.phase, np.pi)  # frozen: standing
+    # The robot faces +y (yaw 90 deg); the targets walk along world +y at 0.3 m/s: forward.
+    turned = np.array([np.cos(np.pi / 4), 0, 0, np.sin(np.pi / 4)])
+    state = robot_state(sim)
+    state = type(state)(**{**state.__dict__, "pelvis_quat": turned,
+                           "pelvis_position": p[0].copy()})
+    q = np.tile(turned, (6, 1))
+    policy.reset(state, sim.q)
+    for k in range(100):
+        moved = p + np.array([0.0, 0.3 * 0.02 * k, 0.0])
+        obs = policy.observe(PolicyInput(state=state, target_positions=moved, target_quats=q,
+                                         policy_period_s=0.02))
+        state = type(state)(**{**state.__dict__, "pelvis_position": moved[0].copy()})
+    assert obs.command[0] == pytest.approx(0.3, abs=0.02)
+    assert abs(obs.command[1]) < 0.02 and abs(obs.command[2]) < 0.02
+
+
+@pytest.mark.slow
+def test_walking_and_turning_for_a_minute():
+    result = run_motion("walk_turn", 60.0)
+    assert not result.fell
+    assert result.pelvis_height_min_m > 0.5
+    assert support_switches(result.foot_forces) > 60  # a 1 s gait: ~2 per second of walking
+    pelvis = errors(result, ["pelvis"])
+    hands = errors(result, ["left_hand", "right_hand"])
+    print(f"walk_turn: pelvis E_pos {pelvis.E_pos:.3f} m, hands E_l_pos {hands.E_l_pos:.3f} m")
+    assert pelvis.E_pos <= 0.35
+    assert hands.E_l_pos <= 0.08
+
+
+@pytest.mark.slow
+def test_reaching_while_standing_still():
+    result = run_motion("reach", 30.0)
+    assert not result.fell and result.pelvis_height_min_m > 0.5
+    hands = errors(result, ["left_hand", "right_hand"])
+    print(f"reach: hands E_l_pos {hands.E_l_pos:.3f} m")
+    assert hands.E_l_pos <= 0.05
