@@ -21,8 +21,12 @@ $(BIN)/python:
 	$(PIP) install --quiet --upgrade pip
 
 # Reinstall only when the install inputs change, so repeated runs start fast.
+# holosoma-inference ships the G1 locomotion networks that `loco-ik` runs; only its model files
+# and metadata are used, so it goes in without its own dependencies (wandb, pinocchio, zmq, evdev,
+# ROS helpers...: heavy, and none of them is used here).
 $(VENV)/.installed: $(BIN)/python pyproject.toml constraints.txt
 	$(PIP) install --quiet -c constraints.txt -e .
+	$(PIP) install --quiet --no-deps holosoma-inference==0.1.3
 	touch $@
 
 $(VENV)/.installed-test: $(VENV)/.installed

@@ -62,6 +62,24 @@ def _add_bench(commands: argparse._SubParsersAction) -> None:
 
     pol.set_defaults(run=run_policy)
 
+    loco = benches.add_parser("loco-ik", help="loco-ik in free base on every synthetic motion: "
+                              "stays up? pelvis and hand tracking errors")
+    loco.add_argument("--json", default="-", metavar="FILE", help="output file, '-' for stdout")
+    loco.add_argument("--duration", type=float, default=120.0, help="simulated s per motion")
+    loco.add_argument("--timestep", type=float, default=0.005, help="physics step in s")
+    loco.add_argument("--model", default="ppo", help="holosoma net: ppo, fastsac or a path")
+    loco.add_argument("--motions", nargs="*", default=None, help="default: all")
+
+    def run_loco(args: argparse.Namespace) -> int:
+        from server.bench_loco import run_loco_benchmark
+        from server.bench_policy import write_json
+
+        write_json(run_loco_benchmark(args.motions, args.duration, args.timestep, args.model),
+                   args.json)
+        return 0
+
+    loco.set_defaults(run=run_loco)
+
 
 _COMMANDS: tuple[Callable[[argparse._SubParsersAction], None], ...] = (_add_stand, _add_bench)
 

@@ -21,6 +21,7 @@ from policies.arm_ik import ArmIK  # noqa: E402
 from policies.base import PolicyInput  # noqa: E402
 from policies.loco_ik import LocoIKPolicy  # noqa: E402
 from policies.rollout import RolloutCfg, robot_state, run_rollout  # noqa: E402
+from server.bench_loco import support_switches  # noqa: E402
 from server.synthetic import HumanBody, MotionCfg, SyntheticOperator  # noqa: E402
 from sim import G1ModelCfg, G1Sim, build_g1_model, g1, robot_calibration_pose  # noqa: E402
 
@@ -45,14 +46,6 @@ def run_motion(motion: str, duration_s: float, timestep: float = 0.005):
 def errors(result, links):
     return tracking_errors(result.link_positions, result.link_quats, result.target_positions,
                            result.target_quats, links=links)
-
-
-def support_switches(foot_forces: np.ndarray, threshold_n: float = 30.0) -> int:
-    """How often single support passes from one foot to the other."""
-    contact = foot_forces > threshold_n
-    single = contact[:, 0] ^ contact[:, 1]
-    side = np.where(contact[:, 0], 1, -1)[single]
-    return int(np.sum(side[1:] != side[:-1]))
 
 
 def test_arm_ik_reaches_poses_of_the_arm_itself(ik_model):
