@@ -179,8 +179,8 @@ def load_checkpoint(path: str | os.PathLike, joint_names: Sequence[str],
     Args:
         path: A .pt (TorchScript) or .onnx file.
         joint_names: The model's joints, in its order.
-        threads: Intra-op threads of the runtime (1 is fastest and steadiest for small MLPs;
-            0 leaves the runtime's default).
+        threads: Intra-op threads of the runtime (1 is the steadiest for small MLPs; 0 leaves
+            the runtime's default). For TorchScript this sets torch's process-wide count.
 
     Raises:
         FileNotFoundError: If there is no such file.
