@@ -1,0 +1,187 @@
+"""Reading episodes back: metadata, the tick table batch by batch, arrays reshaped.
+
+Reading never writes: an open episode (being recorded, or left by a crash and not recovered
+yet) reads up to its last complete batch.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.compute as pc
+import pyarrow.ipc as ipc
+
+from recordings.errors import EpisodeNotFoundError, RecordingError
+from recordings.schema import COLUMNS, column_shape
+from recordings.storage import (
+    EPISODE_FILE,
+    EVENTS_FILE,
+    MANIFEST_FILE,
+    RAW_FILE,
+    TICKS_FILE,
+    episode_dirs,
+    read_json,
+)
+
+__all__ = ["EpisodeReader", "count_ticks_and_times", "iter_tick_batches", "open_episode"]
+
+_KINDS = {c.name: c for c in COLUMNS}
+
+
+def iter_tick_batches(path: Path, columns: list[str] | None = None
+                      ) -> Iterator[pa.RecordBatch]:
+    """The record batches of a ticks file, streaming, up to the last complete one."""
+    if not path.is_file() or path.stat().st_size == 0:
+        return
+    with pa.memory_map(str(path)) as source:
+        try:
+            reader = ipc.open_stream(source)
+        except (pa.ArrowInvalid, OSError, EOFError):
+            return
+        while True:
+            try:
+                batch = reader.read_next_batch()
+            except StopIteration:
+                return
+            except (pa.ArrowInvalid, OSError, EOFError):
+                return  # a truncated last batch: what a crash leaves
+            yield batch.select(columns) if columns is not None else batch
+
+
+def count_ticks_and_times(path: Path) -> tuple[int, float | None, float | None]:
+    """(rows, first time_s, last time_s) of a ticks file."""
+    rows, first, last = 0, None, None
+    for batch in iter_tick_batches(path, ["time_s"]):
+        if batch.num_rows:
+            t = batch.column(0)
+            first = t[0].as_py() if first is None else first
+            last = t[batch.num_rows - 1].as_py()
+            rows += batch.num_rows
+    return rows, first, last
+
+
+def column_to_numpy(array: pa.Array, name: str, num_joints: int) -> np.ndarray:
+    """A tick-table column as numpy: vectors reshaped to (rows, *shape) with NaN where null,
+    nullable ints with -1 where null, strings as an object array (None where null)."""
+    column = _KINDS.get(name)
+    kind = column.kind if column else None
+    if kind == "vector":
+        shape = column_shape(column, num_joints)
+        size = array.type.list_size
+        values = array.values.slice(array.offset * size, len(array) * size)
+        flat = values.to_numpy(zero_copy_only=False).reshape(len(array), size).copy()
+        if array.null_count:
+            flat[np.asarray(array.is_null())] = np.nan
+        return flat.reshape(len(array), *shape)
+    if kind == "int64":
+        return pc.fill_null(array, -1).to_numpy()
+    if kind == "list":
+        out = np.empty(len(array), dtype=object)
+        for i, v in enumerate(array.to_pylist()):
+            out[i] = None if v is None else np.asarray(v, float)
+        return out
+    return array.to_numpy(zero_copy_only=False)
+
+
+class EpisodeReader:
+    """One episode folder.
+
+    Args:
+        folder: The episode's folder.
+
+    Attributes:
+        info: episode.json (task, calibration, meta, joint names, columns).
+        manifest: manifest.json, or None while open (recording, or not recovered).
+    """
+
+    def __init__(self, folder: str | Path):
+        self.folder = Path(folder)
+        info = read_json(self.folder / EPISODE_FILE)
+        if info is None:
+            raise EpisodeNotFoundError(f"{self.folder} is not an episode (no readable "
+                                       f"{EPISODE_FILE})")
+        self.info = info
+        self.manifest = read_json(self.folder / MANIFEST_FILE)
+
+    @property
+    def id(self) -> str:
+        return self.folder.name
+
+    @property
+    def status(self) -> str:
+        return self.manifest["status"] if self.manifest else "open"
+
+    @property
+    def task(self) -> str:
+        return self.info.get("task", "")
+
+    @property
+    def meta(self) -> dict:
+        return self.info.get("meta") or {}
+
+    @property
+    def joint_names(self) -> list[str]:
+        return list(self.info["joint_names"])
+
+    @property
+    def calibration(self) -> dict | None:
+        return self.info.get("calibration")
+
+    @property
+    def policy_hz(self) -> float:
+        return float(self.meta["policy_hz"])
+
+    @property
+    def num_ticks(self) -> int:
+        if self.manifest is not None:
+            return int(self.manifest["ticks"])
+        return count_ticks_and_times(self.folder / TICKS_FILE)[0]
+
+    @property
+    def raw_path(self) -> Path:
+        return self.folder / RAW_FILE
+
+    def batches(self, columns: list[str] | None = None) -> Iterator[pa.RecordBatch]:
+        return iter_tick_batches(self.folder / TICKS_FILE, columns)
+
+    def iter_arrays(self, columns: list[str]) -> Iterator[dict[str, np.ndarray]]:
+        """Per record batch, {column: numpy array} (see `column_to_numpy`)."""
+        n = len(self.joint_names)
+        for batch in self.batches(columns):
+            yield {name: column_to_numpy(batch.column(name), name, n) for name in columns}
+
+    def arrays(self, columns: list[str]) -> dict[str, np.ndarray]:
+        """Whole columns (loads them entirely: for tests, reports and short episodes)."""
+        parts = list(self.iter_arrays(columns))
+        if not parts:
+            raise RecordingError(f"episode {self.id} has no ticks")
+        return {c: np.concatenate([p[c] for p in parts]) for c in columns}
+
+    def events(self) -> list[dict]:
+        path = self.folder / EVENTS_FILE
+        if not path.is_file():
+            return []
+        out = []
+        for line in path.read_bytes().splitlines(keepends=True):
+            if line.endswith(b"\n"):
+                try:
+                    out.append(json.loads(line))
+                except ValueError:
+                    break
+        return out
+
+
+def open_episode(root: str | Path, episode: str) -> EpisodeReader:
+    """An episode by id under ROOT (or by folder path)."""
+    path = Path(episode)
+    if (path / EPISODE_FILE).is_file():
+        return EpisodeReader(path)
+    folder = Path(root) / "episodes" / episode
+    if not folder.is_dir():
+        known = ", ".join(p.name for p in episode_dirs(Path(root))) or "none"
+        raise EpisodeNotFoundError(f"no episode {episode!r} under {root} (known: {known})")
+    return EpisodeReader(folder)
