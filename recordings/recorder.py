@@ -237,7 +237,8 @@ class Recorder:
                                  f"{self.error or 'queue full for 10 s'}") from None
 
     def _new_id(self) -> str:
-        stamp = time.strftime("%Y%m%d-%H%M%S", time.gmtime())
+        now = time.time()
+        stamp = time.strftime("%Y%m%d-%H%M%S", time.gmtime(now)) + f"{now % 1:.3f}"[1:]
         while True:
             episode_id = f"{stamp}-{secrets.token_hex(3)}"
             if not (self.root / EPISODES_DIR / episode_id).exists():

@@ -94,11 +94,19 @@ def file_digests(folder: Path, names=DATA_FILES) -> dict[str, dict]:
 
 
 def episode_dirs(root: Path) -> list[Path]:
-    """Episode folders under ROOT/episodes (not the hidden incoming/trash ones), by name."""
+    """Episode folders under ROOT/episodes (not the hidden incoming/trash ones), oldest first
+    (by the start time in their episode.json, then by name)."""
     base = root / EPISODES_DIR
     if not base.is_dir():
         return []
-    return sorted(p for p in base.iterdir() if p.is_dir() and not p.name.startswith("."))
+    folders = [p for p in base.iterdir() if p.is_dir() and not p.name.startswith(".")]
+
+    def started(p: Path) -> tuple[float, str]:
+        info = read_json(p / EPISODE_FILE) or {}
+        value = info.get("started_unix_s")
+        return (value if isinstance(value, int | float) else float("inf"), p.name)
+
+    return sorted(folders, key=started)
 
 
 def remove_leftovers(root: Path) -> list[str]:

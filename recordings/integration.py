@@ -1,0 +1,96 @@
+"""Wiring a Recorder to a running TeleopLoop from outside it.
+
+`attach(loop, recorder)` adds the recorder as a tick listener, taps the frame store for the raw
+input stream, records recalibrations as events, and answers `cmd.Recording` commands in the
+loop thread (start/stop/discard never wait for the disk there). It uses
+`loop.command_handlers[cmd.Recording]` when the loop has that hook, else it wraps the loop's
+command dispatch.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+from recordings.errors import RecordingError
+from server import commands as cmd
+from server.errors import CommandRejected
+
+__all__ = ["attach", "loop_meta"]
+
+
+def loop_meta(loop) -> dict:
+    """What an episode stores about the loop: joint names, rates, policy, base mode, gains."""
+    cfg = loop.cfg
+    meta = {"joint_names": list(loop.sim.joint_names), "policy_hz": cfg.policy_hz,
+            "timestep": cfg.timestep, "decimation": cfg.decimation,
+            "policy": getattr(loop.policy, "name", str(loop.policy)),
+            "base_mode": loop.base_mode, "source": loop.source, "realtime": cfg.realtime,
+            "calibration_name": loop.calibration_name, "clock_ns": loop.clock_ns(),
+            "sim_time_s": loop.sim.time}
+    tuning = getattr(loop, "tuning", None)
+    if tuning is not None and hasattr(tuning, "as_dict"):
+        meta["tuning"] = tuning.as_dict()
+    return meta
+
+
+def _calibration(loop) -> dict | None:
+    calibration = getattr(loop, "calibration", None)
+    return None if calibration is None else calibration.to_dict()
+
+
+def attach(loop, recorder) -> Callable[[], None]:
+    """Connect `recorder` to `loop`; returns a function that disconnects it."""
+    seen = {"calibration": getattr(loop, "calibration", None)}
+
+    def on_tick(record) -> None:
+        recorder.on_tick(record)
+        calibration = loop.calibration
+        if calibration is not seen["calibration"]:
+            seen["calibration"] = calibration
+            if calibration is not None and recorder.is_recording:
+                recorder.on_event("calibration", calibration.to_dict(), record.time_s)
+
+    def handle(command: cmd.Recording) -> dict:
+        try:
+            if command.action == "start":
+                episode = recorder.start(command.task, _calibration(loop), loop_meta(loop))
+                return {"episode": episode, "task": command.task, "status": "recording"}
+            if command.action == "stop":
+                return recorder.stop(wait=False)
+            if command.action == "discard":
+                return recorder.discard(wait=False)
+        except RecordingError as exc:
+            raise CommandRejected(str(exc)) from None
+        raise CommandRejected(f"unknown recording action {command.action!r} "
+                              "(choose start, stop or discard)")
+
+    loop.listeners.append(on_tick)
+    store = getattr(loop, "store", None)
+    tap = recorder.tap  # one bound method: remove_tap compares by identity
+    if hasattr(store, "add_tap"):
+        store.add_tap(tap)
+    hooks = getattr(loop, "command_handlers", None)
+    original_apply = None
+    if isinstance(hooks, dict):
+        hooks[cmd.Recording] = handle
+    else:
+        original_apply = loop._apply
+
+        def apply(command):
+            if isinstance(command, cmd.Recording):
+                return handle(command)
+            return original_apply(command)
+
+        loop._apply = apply
+
+    def detach() -> None:
+        if on_tick in loop.listeners:
+            loop.listeners.remove(on_tick)
+        if hasattr(store, "remove_tap"):
+            store.remove_tap(tap)
+        if isinstance(hooks, dict):
+            hooks.pop(cmd.Recording, None)
+        elif original_apply is not None:
+            loop._apply = original_apply
+
+    return detach
