@@ -23,6 +23,7 @@ from pathlib import Path
 
 from recordings.episode_writer import EpisodeFiles, episode_info
 from recordings.errors import RecorderBusyError, RecordingError
+from recordings.schema import TickBatchBuilder
 from recordings.storage import (
     EPISODE_FILE,
     EPISODES_DIR,
@@ -102,6 +103,7 @@ class Recorder:
         self._ticks_written = 0
         self._bytes = 0
         self._closed = False
+        _warm_up(self.cfg)
         self._thread = threading.Thread(target=self._run, name="recorder-writer", daemon=True)
         self._thread.start()
 
@@ -379,3 +381,21 @@ class Recorder:
             files.flush()
             self._ticks_written = files.ticks_written
             self._bytes = files.bytes_written
+
+
+def _warm_up(cfg: RecorderCfg) -> None:
+    """Build and serialise one dummy batch now, so that pyarrow's lazy first-use set-up (it
+    imports pandas, ~0.25 s with the GIL held) does not happen on the writer thread while the
+    loop is ticking."""
+    import io
+
+    import pyarrow.ipc as ipc
+
+    from recordings.synthetic import synthetic_tick
+
+    builder = TickBatchBuilder(3, capacity=1)
+    builder.add(synthetic_tick(20, num_joints=3))
+    batch = builder.batch()
+    with ipc.new_stream(io.BytesIO(), batch.schema,
+                        options=ipc.IpcWriteOptions(compression=cfg.compression)) as writer:
+        writer.write_batch(batch)
