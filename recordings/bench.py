@@ -150,7 +150,7 @@ def _paced(root: Path | None, seconds: float) -> dict:
         summary = recorder.stop(wait=True)
         recorder.close()
         out |= {"ticks_written": summary["ticks"], "dropped_ticks": summary["dropped_ticks"],
-                "on_tick_us": _percentiles_us(costs)}
+                "bytes_per_tick": summary["bytes"] / ticks, "on_tick_us": _percentiles_us(costs)}
     return out
 
 
