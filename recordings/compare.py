@@ -95,7 +95,8 @@ def compare_reports(a: dict, b: dict, labels: tuple[str, str] = ("A", "B")) -> s
 def episode_report(reader) -> dict:
     """A report (the headless report's keys where they apply) from a recorded episode: tracking
     means, stage timings, and the latency estimated from its targets and links as the loop's
-    LatencyTracker does (last 60 s). Streams the episode batch by batch."""
+    LatencyTracker does (last 60 s; operator samples are the ticks' frames, stamped at their
+    receive time). Streams the episode batch by batch."""
     from server.latency import LatencyTracker
     from sim.g1 import joint_group
 
@@ -103,7 +104,6 @@ def episode_report(reader) -> dict:
     tracker = LatencyTracker(arms, tick_hz=reader.policy_hz)
     sums, count, holds, previous_state = np.zeros((3, len(LINK_NAMES))), 0, 0, None
     stages: dict[str, list[np.ndarray]] = {s: [] for s in STAGES}
-    last = None  # (action, ...) of the previous row: the loop pairs q_t of tick k with q after
     columns = ["time_s", "wall_ns", "frame_receive_ns", "target_positions", "link_positions",
                "action", "q", "errors", "safety", *(f"stage_ms.{s}" for s in STAGES)]
     ticks = 0
@@ -112,9 +112,8 @@ def episode_report(reader) -> dict:
             stages[s].append(a[f"stage_ms.{s}"])
         for k in range(len(a["time_s"])):
             t = float(a["time_s"][k])
-            if last is not None:
-                tracker.add_robot(t, a["link_positions"][k], last, a["q"][k])
-            last = a["action"][k]
+            # As the loop: the robot's state and the target it was given, both at the tick start.
+            tracker.add_robot(t, a["link_positions"][k], a["action"][k], a["q"][k])
             if a["frame_receive_ns"][k] >= 0 and not np.isnan(a["target_positions"][k]).any():
                 age_s = (a["wall_ns"][k] - a["frame_receive_ns"][k]) * 1e-9
                 tracker.add_operator(t - age_s, a["target_positions"][k])

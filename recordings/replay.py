@@ -3,8 +3,10 @@
 `EpisodeReplay` turns an episode's raw input file into the lock-step stream the loop pumps
 (`payloads_until(t_s)`), with the recorded calibration (`.calibration`, load it before the first
 tick so the replay maps exactly as the live run did), the source to select (`.source`) and the
-length (`.duration_s`). Time 0 of the replay is the first recorded message; receive times keep
-their recorded spacing. The file is read lazily, one message ahead.
+length (`.duration_s`). Time 0 of the replay is the loop's clock when the episode started
+(`meta["clock_ns"]`, which `recordings.integration` records), else the first recorded message;
+receive times keep their recorded spacing, so replay tick j sees the frames the recorded tick
+j saw. The file is read lazily, one message ahead.
 """
 
 from __future__ import annotations
@@ -43,9 +45,10 @@ class EpisodeReplay:
         if first is None:
             raise RecordingError(f"episode {self.reader.id} recorded no operator messages")
         self.messages = count
-        self._first_ns = first
+        start = self.reader.meta.get("clock_ns")
+        self._first_ns = int(start) if isinstance(start, int) else first
         self._offset_ns = round(offset_s * 1e9)
-        self.duration_s = (last - first) * 1e-9 + offset_s
+        self.duration_s = (last - self._first_ns) * 1e-9 + offset_s
         self.calibration: dict | None = self.reader.calibration
         self.source = source or self.reader.meta.get("source") or self._main_source()
         self._iter = read_raw_input(path)

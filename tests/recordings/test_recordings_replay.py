@@ -31,6 +31,20 @@ def test_replay_stream_gives_the_recorded_messages_on_their_recorded_clock(recor
     assert replay.finished
 
 
+def test_replay_time_zero_is_the_loop_clock_at_start(recorder, meta):
+    recorder.start("clock", None, {**meta, "clock_ns": 1_000_000_000 + 10_000_000})
+    for k in range(3):
+        record = synthetic_tick(k)
+        recorder.on_tick(record)
+        recorder.on_raw("synthetic", record.wall_ns, raw_payload(k))
+    episode = recorder.stop()["episode"]
+    replay = EpisodeReplay(episode, root=recorder.root)
+    # Message k arrived at 1 s + 20 ms k; the episode started at 1.01 s on the loop's clock.
+    assert replay.duration_s == pytest.approx(0.03)
+    assert replay.payloads_until(0.0) == [(-10_000_000, raw_payload(0))]
+    assert replay.payloads_until(0.01) == [(10_000_000, raw_payload(1))]
+
+
 def test_replay_offset_and_errors(recorder, record, meta):
     episode = record(recorder, 5)
     replay = EpisodeReplay(recorder.root / "episodes" / episode, offset_s=2.0)
@@ -52,10 +66,9 @@ def g1_joint_names():
 
 def test_episode_report_estimates_the_lag_built_into_the_ticks(recorder, g1_joint_names, meta):
     """Ticks whose robot follows its targets with known lags: the right hand 60 ms behind the
-    target, the arm joints 40 ms behind the sine their targets sample, the frames 3 ms old at
-    the tick. Expected, from how the loop's tracker pairs samples: end to end 60 + 3 ms (the
-    operator sample is stamped at its receive time); control delay 40 − 20 ms, because the loop
-    stamps tick k's target q_t at the end of the tick it was held for, t_k + Δt, next to q."""
+    target, the arm joints 40 ms behind q_t, the frames 3 ms old at the tick. Expected, from how
+    the loop's tracker stamps samples (robot state and its target at the tick start, operator
+    frames at their receive time): end to end 60 + 3 ms, control delay 40 ms."""
     period, omega = 0.02, 2 * np.pi * 0.5
     arms = np.array(["shoulder" in n or "elbow" in n or "wrist" in n for n in g1_joint_names])
     recorder.start("lag", None, {**meta, "joint_names": g1_joint_names,
@@ -76,7 +89,7 @@ def test_episode_report_estimates_the_lag_built_into_the_ticks(recorder, g1_join
     reader = EpisodeReader(recorder.root / "episodes" / recorder.list_episodes()[-1]["id"])
     report = episode_report(reader)
     assert report["e2e_latency_ms"] == pytest.approx(63.0, abs=3.0)
-    assert report["control_delay_ms"] == pytest.approx(20.0, abs=3.0)
+    assert report["control_delay_ms"] == pytest.approx(40.0, abs=3.0)
     assert report["tracking"] == pytest.approx({"E_pos": 0.02, "E_l_pos": 0.02, "E_l_rot": 0.02})
     # synthetic stage s_i = 0.01 (i + 1) + 1e-5 (k mod 100): median of k mod 100 is 49.5.
     for i, s in enumerate(STAGES):
