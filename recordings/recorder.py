@@ -23,7 +23,6 @@ from pathlib import Path
 
 from recordings.episode_writer import EpisodeFiles, episode_info
 from recordings.errors import RecorderBusyError, RecordingError
-from recordings.schema import TickBatchBuilder
 from recordings.storage import (
     EPISODE_FILE,
     EPISODES_DIR,
@@ -33,11 +32,9 @@ from recordings.storage import (
     recover_episode,
     remove_leftovers,
 )
+from recordings.writer import CLOSE, DISCARD, EVENT, RAW, START, STOP, TICK, WriterThread, warm_up
 
 __all__ = ["Recorder", "RecorderCfg"]
-
-_TICK, _RAW, _EVENT, _START, _STOP, _DISCARD, _CLOSE = range(7)
-
 
 @dataclass(kw_only=True)
 class RecorderCfg:
@@ -95,17 +92,11 @@ class Recorder:
         self._queue: queue.Queue = queue.Queue(maxsize=self.cfg.queue_size)
         self._lock = threading.Lock()
         self._active: _Active | None = None
-        self._files: EpisodeFiles | None = None  # writer thread only
-        self._current_id: str | None = None
-        self.error: str | None = None
         self.loop_errors = 0
-        self.write_errors = 0
-        self._ticks_written = 0
-        self._bytes = 0
         self._closed = False
-        _warm_up(self.cfg)
-        self._thread = threading.Thread(target=self._run, name="recorder-writer", daemon=True)
-        self._thread.start()
+        warm_up(self.cfg.compression)
+        self._writer = WriterThread(self._queue, self.cfg.flush_interval_s)
+        self._writer.thread.start()
 
     # ------------------------------------------------------------------ loop thread
     def on_tick(self, record) -> None:
@@ -115,7 +106,7 @@ class Recorder:
         if active is None:
             return
         try:
-            self._queue.put_nowait((_TICK, record))
+            self._queue.put_nowait((TICK, record))
             active.enqueued += 1
         except queue.Full:
             active.dropped += 1
@@ -128,7 +119,7 @@ class Recorder:
         if active is None:
             return
         try:
-            self._queue.put_nowait((_RAW, (source, receive_ns, payload)))
+            self._queue.put_nowait((RAW, (source, receive_ns, payload)))
         except queue.Full:
             active.raw_dropped += 1
         except Exception:  # noqa: BLE001
@@ -145,9 +136,19 @@ class Recorder:
             return
         event = {"kind": kind, "time_s": time_s, "unix_s": time.time(), "data": data}
         try:
-            self._queue.put_nowait((_EVENT, event))
+            self._queue.put_nowait((EVENT, event))
         except Exception:  # noqa: BLE001
             self.loop_errors += 1
+
+    @property
+    def error(self) -> str | None:
+        """The writer's last error (disk full, ...), or None."""
+        return self._writer.error
+
+    @property
+    def write_errors(self) -> int:
+        """Items the writer failed to write (each also sets `error`)."""
+        return self._writer.write_errors
 
     @property
     def is_recording(self) -> bool:
@@ -189,7 +190,7 @@ class Recorder:
                                             fsync=self.cfg.fsync)
             except OSError as exc:
                 raise RecordingError(f"cannot create episode under {self.root}: {exc}") from None
-            self._put_control((_START, files))
+            self._put_control((START, files))
             self._active = _Active(episode_id, str(task), policy_hz, time.monotonic())
             return episode_id
 
@@ -207,7 +208,7 @@ class Recorder:
         with self._lock:
             active = self._take_active()
             future: Future = Future()
-            self._put_control((_STOP, (future, active)))
+            self._put_control((STOP, (future, active)))
         if not wait:
             return {"episode": active.id, "task": active.task, "status": "finalising",
                     "ticks": active.enqueued, "duration_s": active.enqueued / active.policy_hz,
@@ -219,7 +220,7 @@ class Recorder:
         with self._lock:
             active = self._take_active()
             future: Future = Future()
-            self._put_control((_DISCARD, (future, active)))
+            self._put_control((DISCARD, (future, active)))
         if wait:
             future.result(timeout=timeout_s)
         return {"episode": active.id, "status": "discarded"}
@@ -236,7 +237,7 @@ class Recorder:
             self._queue.put(item, timeout=10.0)
         except queue.Full:
             raise RecordingError("the recorder's writer is stuck (disk?): "
-                                 f"{self.error or 'queue full for 10 s'}") from None
+                                 f"{self._writer.error or 'queue full for 10 s'}") from None
 
     def _new_id(self) -> str:
         now = time.time()
@@ -253,7 +254,7 @@ class Recorder:
         recovered = []
         active = self._active.id if self._active else None
         for folder in episode_dirs(self.root):
-            if folder.name in (active, self._current_id):
+            if folder.name in (active, self._writer.current_id):
                 continue
             if not (folder / MANIFEST_FILE).is_file():
                 recover_episode(folder)
@@ -276,7 +277,7 @@ class Recorder:
             recording = active is not None and active.id == folder.name
             out.append({"id": folder.name, "task": info.get("task"),
                         "status": "recording" if recording else (
-                            "finalising" if folder.name == self._current_id else "open"),
+                            "finalising" if folder.name == self._writer.current_id else "open"),
                         "ticks": active.enqueued if recording else None,
                         "duration_s": None, "started_unix_s": info.get("started_unix_s"),
                         "ended_unix_s": None, "dropped_ticks": None, "bytes": None})
@@ -287,11 +288,11 @@ class Recorder:
         active = self._active
         status = {"recording": active is not None, "episode": None, "task": None,
                   "ticks": 0, "seconds": 0.0, "dropped": 0, "bytes": 0,
-                  "backlog": self.backlog, "error": self.error}
+                  "backlog": self.backlog, "error": self._writer.error}
         if active is not None:
-            status.update(episode=active.id, task=active.task, ticks=self._ticks_written,
+            status.update(episode=active.id, task=active.task, ticks=self._writer.ticks_written,
                           seconds=active.enqueued / active.policy_hz, dropped=active.dropped,
-                          bytes=self._bytes)
+                          bytes=self._writer.bytes)
         return status
 
     def close(self) -> None:
@@ -305,8 +306,8 @@ class Recorder:
                 pass
         with self._lock:
             self._closed = True
-            self._queue.put((_CLOSE, None))
-        self._thread.join(timeout=60.0)
+            self._queue.put((CLOSE, None))
+        self._writer.thread.join(timeout=60.0)
         fcntl.flock(self._lock_file, fcntl.LOCK_UN)
         self._lock_file.close()
 
@@ -315,87 +316,3 @@ class Recorder:
 
     def __exit__(self, *exc) -> None:
         self.close()
-
-    # ------------------------------------------------------------------ writer thread
-    def _run(self) -> None:
-        interval = self.cfg.flush_interval_s
-        next_flush = time.monotonic() + interval
-        while True:
-            try:
-                kind, item = self._queue.get(timeout=max(next_flush - time.monotonic(), 0.001))
-            except queue.Empty:
-                kind, item = None, None
-            try:
-                if kind == _CLOSE:
-                    return
-                if kind is not None:
-                    self._handle(kind, item)
-                if time.monotonic() >= next_flush:
-                    self._flush()
-                    next_flush = time.monotonic() + interval
-            except Exception as exc:  # noqa: BLE001 - the writer must survive, and say why
-                self.write_errors += 1
-                self.error = f"{type(exc).__name__}: {exc}"
-
-    def _handle(self, kind: int, item) -> None:
-        files = self._files
-        if kind == _TICK:
-            if files is not None:
-                files.add_tick(item)
-                self._ticks_written = files.ticks_written + files.builder.rows
-        elif kind == _RAW:
-            if files is not None:
-                files.add_raw(*item)
-        elif kind == _EVENT:
-            if files is not None:
-                files.add_event(item)
-        elif kind == _START:
-            self._files, self._current_id = item, item.folder.name
-            self._ticks_written = 0
-        elif kind in (_STOP, _DISCARD):
-            future, active = item
-            self._files = None
-            try:
-                if files is None or files.folder.name != active.id:
-                    raise RecordingError(f"episode {active.id} was never opened by the writer")
-                if kind == _STOP:
-                    manifest = files.finish(dropped_ticks=active.dropped,
-                                            ended_unix_s=time.time())
-                    result = {"episode": active.id, "task": active.task, "status": "finished",
-                              "ticks": manifest["ticks"], "duration_s": manifest["duration_s"],
-                              "dropped_ticks": active.dropped,
-                              "bytes": sum(f["bytes"] for f in manifest["files"].values())}
-                else:
-                    files.discard()
-                    result = {"episode": active.id, "status": "discarded"}
-            except Exception as exc:  # noqa: BLE001
-                future.set_exception(exc)
-                raise
-            finally:
-                self._current_id = None
-            future.set_result(result)
-
-    def _flush(self) -> None:
-        files = self._files
-        if files is not None:
-            files.flush()
-            self._ticks_written = files.ticks_written
-            self._bytes = files.bytes_written
-
-
-def _warm_up(cfg: RecorderCfg) -> None:
-    """Build and serialise one dummy batch now, so that pyarrow's lazy first-use set-up (it
-    imports pandas, ~0.25 s with the GIL held) does not happen on the writer thread while the
-    loop is ticking."""
-    import io
-
-    import pyarrow.ipc as ipc
-
-    from recordings.synthetic import synthetic_tick
-
-    builder = TickBatchBuilder(3, capacity=1)
-    builder.add(synthetic_tick(20, num_joints=3))
-    batch = builder.batch()
-    with ipc.new_stream(io.BytesIO(), batch.schema,
-                        options=ipc.IpcWriteOptions(compression=cfg.compression)) as writer:
-        writer.write_batch(batch)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 
 from recordings import Recorder
-from recordings.recorder import _CLOSE
+from recordings.writer import CLOSE
 from server.cli import main
 
 
@@ -35,8 +35,8 @@ def test_episodes_command_lists_and_recovers(tmp_path, record, capsys, meta):
     rec.start("left open", None, meta)
     # Simulate a crash: the process goes away without closing (release the lock by hand).
     rec._active = None
-    rec._queue.put((_CLOSE, None))  # stop the writer thread
-    rec._thread.join()
+    rec._queue.put((CLOSE, None))  # stop the writer thread
+    rec._writer.thread.join()
     rec._lock_file.close()
     assert main(["episodes", "--root", str(root), "--recover"]) == 0
     captured = capsys.readouterr()

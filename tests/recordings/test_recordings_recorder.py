@@ -142,13 +142,13 @@ def test_loop_side_never_raises_and_a_full_queue_drops_and_counts(tmp_path, meta
         # Hold the writer: while it waits on this lock it takes nothing from the queue.
         gate = threading.Lock()
         gate.acquire()
-        handled = rec._handle
+        handled = rec._writer.handle
 
         def stuck(kind, item):
             with gate:
                 handled(kind, item)
 
-        rec._handle = stuck
+        rec._writer.handle = stuck
         for k in range(40):
             rec.on_tick(synthetic_tick(k))
         rec.on_tick(object())  # a broken record must not raise on the loop side either
