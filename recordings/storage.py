@@ -207,6 +207,9 @@ def recover_episode(folder: Path) -> dict:
                              last_time_s=last, ended_unix_s=None, dropped_ticks=None,
                              raw_messages=raw, raw_by_source=None, recovery=report)
     atomic_write_json(folder / MANIFEST_FILE, manifest)
+    for name in (EPISODE_FILE, *DATA_FILES, MANIFEST_FILE):  # closed now, like a finished one
+        if (folder / name).is_file():
+            (folder / name).chmod(0o444)
     return manifest
 
 
