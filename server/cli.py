@@ -7,6 +7,7 @@ import sys
 from collections.abc import Callable, Sequence
 
 from controller.errors import ControllerError
+from server.cli_recordings import add_bench_recording, add_episodes, add_export, add_replay_compare
 from server.errors import ServerError
 from server.serve_cli import add_serve
 from sim.errors import SimError
@@ -52,6 +53,7 @@ def _add_bench(commands: argparse._SubParsersAction) -> None:
     m.set_defaults(run=run)
     _add_bench_ingest(benches)
     _add_bench_server(benches)
+    add_bench_recording(benches)
 
     pol = benches.add_parser("policy", help="inference latency: the paper's MLP (ONNX and "
                              "TorchScript, 1 and default threads) and the holosoma nets")
@@ -176,7 +178,7 @@ def _add_publish(commands: argparse._SubParsersAction) -> None:
 
 
 _COMMANDS: tuple[Callable[[argparse._SubParsersAction], None], ...] = (
-    add_serve, _add_stand, _add_bench, _add_publish)
+    add_serve, _add_stand, _add_bench, _add_publish, add_export, add_episodes, add_replay_compare)
 
 
 def build_parser() -> argparse.ArgumentParser:
