@@ -72,6 +72,7 @@ COLUMNS: tuple[Column, ...] = (
     Column("link_quats", "vector", (L, 4), False, "robot links at the tick start (w, x, y, z)"),
     Column("pelvis_linear_velocity", "vector", (3,), False, "world frame [m/s]"),
     Column("pelvis_angular_velocity", "vector", (3,), False, "pelvis frame [rad/s]"),
+    Column("foot_forces", "vector", (2,), True, "vertical contact force, left/right foot [N]"),
     *(Column(f"stage_ms.{s}", "float64", unit=f"duration of stage {s} [ms], NaN if it did not "
              "run") for s in STAGES),
     Column("errors", "vector", (3, L), True, "rows E_pos, E_l_pos, E_l_rot per link [m, m, rad]"),
@@ -160,7 +161,8 @@ class TickBatchBuilder:
         self._put("frame_quats", i, None if frame is None else frame.quats)
         for name in ("target_positions", "target_quats", "action", "target_velocity", "q", "qd",
                      "torque", "kp", "kd", "eta", "link_positions", "link_quats",
-                     "pelvis_linear_velocity", "pelvis_angular_velocity", "errors"):
+                     "pelvis_linear_velocity", "pelvis_angular_velocity", "errors",
+                     "foot_forces"):
             self._put(name, i, getattr(record, name))
         stage = record.stage_ms or {}
         for s in STAGES:

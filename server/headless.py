@@ -94,14 +94,16 @@ def run_headless(cfg: HeadlessCfg, progress: bool = True) -> dict:
 
 
 def _run_realtime(cfg: HeadlessCfg, store: FrameStore, stream, progress: bool) -> TeleopLoop:
+    # The loop is built before anything can arrive, so the first frames it sees are the
+    # stream's first (the operator starts in the calibration pose).
+    loop = TeleopLoop(cfg.loop, store)
+    if cfg.calibration_file:
+        loop.load_calibration_file(cfg.calibration_file)
     with ZenohIngest(store, cfg.zenoh):
         publisher = None
         if stream is not None:
             publisher = ZenohPublisherThread(stream, ZenohCfg(
                 mode=cfg.zenoh.mode, listen=[], connect=list(cfg.zenoh.listen)))
-        loop = TeleopLoop(cfg.loop, store)
-        if cfg.calibration_file:
-            loop.load_calibration_file(cfg.calibration_file)
         try:
             if publisher is not None:
                 publisher.start()

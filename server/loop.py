@@ -24,8 +24,10 @@ import numpy as np
 from controller.calibration import MappingCalibration, calibrate
 from controller.errors import CalibrationError, DelayEstimationError
 from controller.mapping import CartesianMapping
+from controller.quaternion import quat_from_yaw, quat_mul, quat_to_matrix, yaw_of
 from controller.tracking import link_errors
 from policies.base import Policy, PolicyInput, RobotState
+from policies.rollout import foot_contact_forces
 from server import commands as cmd
 from server.calibrations import CalibrationStore
 from server.errors import CommandRejected, ServerError
@@ -38,7 +40,7 @@ from server.tick import TickRecord
 from server.timing import STAGES, StageTimes
 from server.tuning import JointGains, Tuning, updated
 from sim import g1
-from sim.calibration_pose import robot_calibration_pose
+from sim.calibration_pose import robot_calibration_pose, standing_link_poses
 from sim.model import G1ModelCfg
 from sim.simulation import G1Sim
 
@@ -117,6 +119,11 @@ class TeleopLoop:
         self.listeners: list[TickListener] = []
         # Set by the runtime that owns the synthetic operator: motion name -> result dict.
         self.motion_handler: Callable[[str], dict] | None = None
+        # Handlers that other parts (the recorder) register for their command types; they run in
+        # the loop thread like every command.
+        self.command_handlers: dict[type, Callable[[cmd.Command], dict]] = {}
+        # Extra status entries (e.g. "recording"), each computed when status is built.
+        self.status_extras: dict[str, Callable[[], object]] = {}
         self.source = cfg.source
         self.timing = StageTimes(stages=(*STAGES, "sample_to_targets"))
         self.tuning = updated(Tuning(policy_period_s=cfg.policy_period_s), omega_n=cfg.omega_n,
@@ -147,12 +154,19 @@ class TeleopLoop:
         self.robot_pose = robot_calibration_pose()
         self.policy: Policy = make_policy(policy_name, self.sim)
         self.default_pose = self.sim.pose_vector(g1.STANDING_POSE)
+        self._standing_links = standing_link_poses()
+        self._last_targets = None
         self._stand_pelvis = self.sim.pelvis_pose()
         inertia = self._inertia if self._inertia is not None else _standing_inertia()
         self.gains = JointGains(self.sim.joint_names, inertia)
         self._coupling = np.zeros((29, 29))
         self.gains.own(self.policy.gains, self.policy.gain_mask)
+        self.gains.feedforward_mask = getattr(self.policy, "feedforward_mask", None)
         self._kp, self._kd, self._eta = self.gains.compute(self.tuning)
+        period = getattr(self.policy, "required_period_s", None)
+        if period is not None and abs(period - self.cfg.policy_period_s) > 1e-3 * period:
+            raise ServerError(f"policy {self.policy.name} runs at {1 / period:g} Hz, not "
+                              f"{self.cfg.policy_hz:g} Hz: pass --policy-hz {1 / period:g}")
         self._q_target = self.default_pose.copy()
         self._qd_target = np.zeros(29)
         self._gravity_mask = np.ones(29, bool)
@@ -253,15 +267,24 @@ class TeleopLoop:
         robot = self._robot_state()
         targets = None
         observation = None
-        if state == "running" and frame is not None:
+        teleoperating = state == "running" and frame is not None
+        # A balancing policy keeps running in every state, on targets that stand still; a
+        # harnessed one is simply held by the PD law.
+        balancing = self.base_mode == "free"
+        if teleoperating or balancing:
             start = time.perf_counter_ns()
-            targets = self._mapping(frame.positions, frame.quats)
+            if teleoperating:
+                targets = self._mapping(frame.positions, frame.quats)
+                self._last_targets = targets
+                if self.stream is None and new_frame:  # zenoh: the loop sees the newest only
+                    self.latency.add_operator(frame.receive_ns * 1e-9, targets[0])
+            else:
+                policy_targets = self._standing_targets(robot, state)
             stage["mapping"] = self._timed("mapping", start)
-            if self.stream is None and new_frame:  # zenoh: the loop sees the newest frame only
-                self.latency.add_operator(frame.receive_ns * 1e-9, targets[0])
+            policy_targets = targets if teleoperating else policy_targets
             start = time.perf_counter_ns()
             observation = self.policy.observe(PolicyInput(
-                state=robot, target_positions=targets[0], target_quats=targets[1],
+                state=robot, target_positions=policy_targets[0], target_quats=policy_targets[1],
                 policy_period_s=self.cfg.policy_period_s))
             stage["observation"] = self._timed("observation", start)
             start = time.perf_counter_ns()
@@ -306,7 +329,7 @@ class TeleopLoop:
             kd=self._kd, eta=self._eta, link_positions=robot.link_positions,
             link_quats=robot.link_quats, pelvis_linear_velocity=robot.pelvis_linear_velocity,
             pelvis_angular_velocity=robot.pelvis_angular_velocity, stage_ms=stage, errors=errors,
-            safety=state)
+            safety=state, foot_forces=robot.foot_forces)
         for listener in self.listeners:
             listener(record)
         if self.ticks % 100 == 0:
@@ -379,6 +402,20 @@ class TeleopLoop:
             return
         self._frozen = None
 
+    def _standing_targets(self, robot: RobotState, state: str) -> tuple[np.ndarray, np.ndarray]:
+        """Link targets for a balancing policy when nobody teleoperates: hold the last targets
+        while the stream is briefly stale, else stand where the robot is (the standing pose's
+        links at the robot's pelvis position and heading)."""
+        last = getattr(self, "_last_targets", None)
+        if state == "hold" and last is not None:
+            return last
+        positions, quats = self._standing_links
+        yaw = float(yaw_of(robot.pelvis_quat))
+        heading = quat_from_yaw(yaw)
+        rot = quat_to_matrix(heading)
+        origin = np.array([robot.pelvis_position[0], robot.pelvis_position[1], 0.0])
+        return origin + positions @ rot.T, quat_mul(heading, quats)
+
     def _physics_step(self) -> np.ndarray:
         """One physics step under the PD law τ = kp(q_t − q) − kd q̇ + η kd q̇_t, plus the
         model-based torques the policy asked for, clipped to the effort limits."""
@@ -406,7 +443,7 @@ class TeleopLoop:
         return RobotState(time_s=sim.time, q=sim.q, qd=sim.qd, pelvis_position=pelvis_position,
                           pelvis_quat=pelvis_quat, pelvis_linear_velocity=linear,
                           pelvis_angular_velocity=angular, link_positions=positions,
-                          link_quats=quats)
+                          link_quats=quats, foot_forces=foot_contact_forces(sim))
 
     # ------------------------------------------------------------------ commands
     def _apply_commands(self) -> None:
@@ -422,6 +459,9 @@ class TeleopLoop:
                 cmd.resolve(pending.future, result)
 
     def _apply(self, command: cmd.Command):
+        handler = self.command_handlers.get(type(command))
+        if handler is not None:
+            return handler(command)
         if isinstance(command, cmd.SetTuning):
             fields = {k: v for k, v in vars(command).items() if v is not None}
             self.tuning = updated(self.tuning, **fields)
@@ -477,6 +517,10 @@ class TeleopLoop:
         if self.calibrations is None:
             raise CommandRejected("this server has no calibration folder")
         return self.calibrations
+
+    def set_calibration(self, calibration: MappingCalibration, name: str | None = None) -> None:
+        """Use `calibration` from now on (call from the loop thread, e.g. a command handler)."""
+        self._set_calibration(calibration, name)
 
     def _set_calibration(self, calibration: MappingCalibration, name: str | None) -> None:
         self.calibration = calibration
@@ -549,6 +593,7 @@ class TeleopLoop:
             "timestep": self.cfg.timestep, "policy_hz": self.cfg.policy_hz,
             "latency": dict(self._latest_estimates), "tracking": self.tracking_means(True),
             "holds": self.safety.holds,
+            **{key: extra() for key, extra in self.status_extras.items()},
         }
 
     def _make_snapshot(self, frame, targets, torque) -> Snapshot:

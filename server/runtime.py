@@ -14,6 +14,8 @@ from pathlib import Path
 
 import uvicorn
 
+from recordings.integration import attach
+from recordings.recorder import Recorder
 from server.api import create_app
 from server.calibrations import CalibrationStore
 from server.errors import ServerError
@@ -86,11 +88,11 @@ class TeleopServer:
         self._api_server: uvicorn.Server | None = None
         self.console = None
         self.state_publisher: StatePublisher | None = None
+        self.recorder: Recorder | None = None
 
     # ------------------------------------------------------------------ lifecycle
     def start(self) -> TeleopServer:
         cfg = self.cfg
-        self.ingest = ZenohIngest(self.store, cfg.zenoh)
         stream = self._operator_stream()
         if stream is not None:
             cfg.loop.source = stream.source
@@ -98,8 +100,16 @@ class TeleopServer:
                 mode=cfg.zenoh.mode, listen=[], connect=list(cfg.zenoh.listen)))
         self.loop = TeleopLoop(cfg.loop, self.store, calibrations=self.calibrations)
         self.loop.motion_handler = self.set_motion
+        self.recorder = Recorder(Path(cfg.data_dir))
+        recovered = self.recorder.recover()
+        if recovered:
+            print(f"recovered interrupted episode(s): {', '.join(recovered)}", file=sys.stderr)
+        attach(self.loop, self.recorder)
+        self.loop.status_extras["recording"] = self.recorder.status
         if cfg.calibration_file:
             self.loop.load_calibration_file(cfg.calibration_file)
+        # Ingestion opens once the loop exists, so the loop sees a stream from its first frame.
+        self.ingest = ZenohIngest(self.store, cfg.zenoh)
         if cfg.publish_state:
             self.state_publisher = StatePublisher(self.ingest.session, self.loop.sim.joint_names)
             self.loop.listeners.append(self.state_publisher.on_tick)
@@ -144,7 +154,7 @@ class TeleopServer:
         self._threads.append(thread)
 
     def _start_api(self) -> None:
-        app = create_app(self.loop, token=self.token)
+        app = create_app(self.loop, token=self.token, recordings=self.recorder)
         config = uvicorn.Config(app, host=self.cfg.host, port=self.cfg.api_port,
                                 log_level="warning", access_log=False)
         self._api_server = uvicorn.Server(config)
@@ -166,6 +176,8 @@ class TeleopServer:
             self.publisher.stop()
         for thread in self._threads:
             thread.join(timeout=5.0)
+        if self.recorder is not None:
+            self.recorder.close()  # finishes an open episode
         if self.ingest is not None:
             self.ingest.close()
 

@@ -33,6 +33,7 @@ class TickRecord:
         errors: Per-link errors at the start of the tick: (3, 6) rows E_pos, E_l_pos, E_l_rot,
             or None without targets.
         safety: The safety state.
+        foot_forces: (2,) vertical contact force on the left and right foot [N].
     """
 
     tick: int
@@ -57,3 +58,4 @@ class TickRecord:
     stage_ms: dict[str, float]
     errors: np.ndarray | None
     safety: str
+    foot_forces: np.ndarray | None = None

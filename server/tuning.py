@@ -118,6 +118,9 @@ class JointGains:
         self.group = np.array([g1.joint_group(n) for n in self.joint_names])
         self.indirect = np.array([g1.is_indirect_drive(n) for n in self.joint_names])
         self.owned_mask = np.zeros(len(self.joint_names), dtype=bool)
+        # Joints where η may act (None: all); a policy trained without feedforward switches it
+        # off on the joints it drives.
+        self.feedforward_mask: np.ndarray | None = None
         self._owned_kp = np.zeros(len(self.joint_names))
         self._owned_kd = np.zeros(len(self.joint_names))
 
@@ -138,4 +141,6 @@ class JointGains:
         by_group = tuning.eta_by_group
         eta = np.array([by_group[g] for g in self.group])
         eta[self.indirect] = tuning.eta_indirect
+        if self.feedforward_mask is not None:
+            eta = np.where(self.feedforward_mask, eta, 0.0)
         return kp, kd, eta

@@ -21,13 +21,34 @@ def calibration_link_poses(model: mujoco.MjModel | None = None) -> tuple[np.ndar
     Args:
         model: A G1 model with a free base and the "calibration" keyframe; built if None.
     """
+    return _keyframe_link_poses("calibration", model)
+
+
+def standing_link_poses(model: mujoco.MjModel | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Link positions (6, 3) [m] and quats (6, 4) of the G1 standing (the "stand" keyframe),
+    pelvis above the origin facing +x: targets that mean "stand still here"."""
+    return _keyframe_link_poses("stand", model)
+
+
+def _keyframe_link_poses(keyframe: str, model: mujoco.MjModel | None):
     if model is None:
-        model = build_g1_model(G1ModelCfg(base_mode="free", floor=False))
+        model = _free_model()
     data = mujoco.MjData(model)
-    mujoco.mj_resetDataKeyframe(model, data, model.key("calibration").id)
+    mujoco.mj_resetDataKeyframe(model, data, model.key(keyframe).id)
     mujoco.mj_kinematics(model, data)
     ids = [model.body(name).id for name in g1.TRACKED_BODIES]
     return data.xpos[ids].copy(), data.xquat[ids].copy()
+
+
+_FREE_MODEL: mujoco.MjModel | None = None
+
+
+def _free_model() -> mujoco.MjModel:
+    """A free-base, floorless G1 for kinematics (built once per process)."""
+    global _FREE_MODEL
+    if _FREE_MODEL is None:
+        _FREE_MODEL = build_g1_model(G1ModelCfg(base_mode="free", floor=False))
+    return _FREE_MODEL
 
 
 def robot_calibration_pose(model: mujoco.MjModel | None = None) -> RobotCalibrationPose:

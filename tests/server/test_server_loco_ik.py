@@ -1,0 +1,55 @@
+"""`loco-ik` through the server's own loop: free base, the holosoma locomotion net on the legs,
+IK on the arms, the synthetic operator walking and turning (issue 7's acceptance runs)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from server.headless import HeadlessCfg, OperatorCfg, build_report
+from server.ingest import FrameStore
+from server.loop import LoopCfg, TeleopLoop
+from server.sources import SyntheticStream
+from server.synthetic import MotionCfg, SyntheticOperator
+
+
+def run(motion: str, duration_s: float):
+    stream = SyntheticStream(SyntheticOperator(motion=MotionCfg(motion=motion)))
+    store = FrameStore()
+    cfg = HeadlessCfg(loop=LoopCfg(realtime=False, policy="loco-ik"), duration_s=duration_s,
+                      operator=OperatorCfg(motion=MotionCfg(motion=motion)))
+    loop = TeleopLoop(cfg.loop, store, stream=stream)
+    forces = []
+    loop.listeners.append(lambda record: forces.append(record.foot_forces))
+    loop.run_lockstep(duration_s)
+    return build_report(loop, cfg, 1.0, store), np.array(forces)
+
+
+def support_switches(forces: np.ndarray, weight_n: float) -> int:
+    """How often the foot carrying most of the weight changes (a stance foot lifting off)."""
+    carrying = np.where(forces[:, 0] > 0.8 * weight_n, 0,
+                        np.where(forces[:, 1] > 0.8 * weight_n, 1, -1))
+    single = carrying[carrying >= 0]
+    return int(np.count_nonzero(np.diff(single)))
+
+
+@pytest.mark.slow
+def test_walking_and_turning_for_60_s_stays_up_alternates_feet_and_tracks():
+    report, forces = run("walk_turn", 60.0)
+    assert report["policy"] == "loco-ik" and report["base_mode"] == "free"
+    assert report["pelvis_height_min_m"] > 0.5
+    weight = 33.34 * 9.81  # the G1's mass (model subtree mass) times g
+    # The gait clock is 1 s: ~2 support changes a second while walking (54 s of it here).
+    assert support_switches(forces, weight) >= 40
+    by_link = report["tracking_by_link"]
+    assert by_link["pelvis"]["E_pos"] <= 0.35  # the paper's robot: 0.07-0.34 m
+    for hand in ("left_hand", "right_hand"):
+        assert by_link[hand]["E_l_pos"] <= 0.08, by_link
+
+
+@pytest.mark.slow
+def test_standing_and_reaching_keeps_the_hands_within_5_cm():
+    report, forces = run("reach", 30.0)
+    assert report["pelvis_height_min_m"] > 0.6
+    for hand in ("left_hand", "right_hand"):
+        assert report["tracking_by_link"][hand]["E_l_pos"] <= 0.05, report["tracking_by_link"]
