@@ -7,6 +7,7 @@ import sys
 from collections.abc import Callable, Sequence
 
 from controller.errors import ControllerError
+from server.dynamics_cli import add_bench_impedance, add_calibrate_impedance, add_experiment
 from sim.errors import SimError
 
 # Errors whose message is written for the user: print it, no traceback.
@@ -48,9 +49,11 @@ def _add_bench(commands: argparse._SubParsersAction) -> None:
         return 0
 
     m.set_defaults(run=run)
+    add_bench_impedance(benches)
 
 
-_COMMANDS: tuple[Callable[[argparse._SubParsersAction], None], ...] = (_add_stand, _add_bench)
+_COMMANDS: tuple[Callable[[argparse._SubParsersAction], None], ...] = (
+    _add_stand, _add_bench, add_calibrate_impedance, add_experiment)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -8,6 +8,7 @@ The project ships files for ω_n = 5, 10 and 15 (ζ = 1) in `sim/gains/`; the se
 
 from __future__ import annotations
 
+import copy
 import functools
 import hashlib
 import json
@@ -136,8 +137,10 @@ class ImpedanceGains:
         return self._column("kd", joint_names)
 
     def to_dict(self) -> dict[str, object]:
+        """The JSON content (a fresh structure: changing it leaves this object alone)."""
         return {"format": GAINS_FORMAT, "version": GAINS_VERSION, "omega_n": self.omega_n,
-                "zeta": self.zeta, "model": self.model, "procedure": self.procedure,
+                "zeta": self.zeta, "model": copy.deepcopy(self.model),
+                "procedure": copy.deepcopy(self.procedure),
                 "joints": {n: {"m_eff": j.m_eff, "kp": j.kp, "kd": j.kd}
                            for n, j in self.joints.items()}}
 

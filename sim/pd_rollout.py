@@ -136,7 +136,7 @@ class PDRollout:
 
     def run(self, kp: np.ndarray, kd: np.ndarray, ctrl: np.ndarray, nstep: int,
             q_init: np.ndarray | None = None, qd_init: np.ndarray | None = None,
-            ) -> tuple[np.ndarray, np.ndarray]:
+            joints: list[int] | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Roll out B simulations of `nstep` physics steps.
 
         Args:
@@ -146,10 +146,12 @@ class PDRollout:
             nstep: Number of steps.
             q_init: (B, n) initial joint angles [rad] (default: the pose).
             qd_init: (B, n) initial joint velocities [rad/s] (default: zero).
+            joints: Indices of the joints to return (default: all n).
 
         Returns:
-            Joint angles and velocities, each (B, nstep + 1, n): sample k is the state at time
-            k * timestep, before the k-th step's control acts (sample 0 is the initial state).
+            Joint angles and velocities, each (B, nstep + 1, len(joints)): sample k is the state
+            at time k * timestep, before the k-th step's control acts (sample 0 is the initial
+            state).
         """
         kp, kd = np.atleast_2d(kp).astype(float), np.atleast_2d(kd).astype(float)
         batch, n = kp.shape
@@ -166,8 +168,10 @@ class PDRollout:
         models = self._models(kp, kd)
         if self._runner is None:
             self._runner = mj_rollout.Rollout(nthread=self._nthread)
-        q = np.empty((batch, nstep + 1, n))
-        qd = np.empty((batch, nstep + 1, n))
+        if joints is not None:
+            qpos_col, qvel_col = qpos_col[list(joints)], qvel_col[list(joints)]
+        q = np.empty((batch, nstep + 1, len(qpos_col)))
+        qd = np.empty((batch, nstep + 1, len(qpos_col)))
         q[:, 0], qd[:, 0] = state[:, qpos_col], state[:, qvel_col]
         chunk = max(1, _MAX_OUTPUT_BYTES // (8 * state.shape[1] * batch))
         for start in range(0, nstep, chunk):
