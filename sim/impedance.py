@@ -67,6 +67,7 @@ __all__ = [
 ]
 
 MAX_WINDOW_DOUBLINGS = 3
+MAX_FIT_SAMPLES = 200  # longer windows are sampled more coarsely for the mode fit
 
 
 @dataclass(kw_only=True)
@@ -84,7 +85,8 @@ class ImpedanceCalibrationCfg:
     seed: Seeds the initial gains and the kp^(e) factors.
     record_periods: Rollout length in expected periods (at the lowest kp^(e)); doubled
         automatically while a measured period is longer than the rollout.
-    fit_sample_s: Sample period of the signal handed to the mode fit in [s].
+    fit_sample_s: Sample period of the signal handed to the mode fit in [s] (coarser where a
+        rollout would give more than MAX_FIT_SAMPLES samples).
     joints: Joints to calibrate (None: all); the others keep their initial gains.
     pose: Keyframe the model holds ("stand" for the G1).
     timestep: Physics step in [s] (for the G1 model).
@@ -207,10 +209,11 @@ def measure_effective_inertia(rollout: PDRollout, kp: np.ndarray, kd: np.ndarray
     q_init = np.tile(rollout.q0, (e, 1))
     q_init[:, joint] += cfg.perturbation_rad
     ctrl = rollout.q0[None, None, :].repeat(e, axis=0)
-    decimation = max(1, round(cfg.fit_sample_s / rollout.timestep))
     window_s = cfg.record_periods * 2.0 * np.pi * np.sqrt(prior_inertia / kp_samples.min())
     steps = 0
     for _ in range(MAX_WINDOW_DOUBLINGS + 1):
+        decimation = max(1, round(cfg.fit_sample_s / rollout.timestep),
+                         -(-round(window_s / rollout.timestep) // MAX_FIT_SAMPLES))
         nstep = max(round(window_s / rollout.timestep), 12 * decimation)
         q, _ = rollout.run(gains_kp, gains_kd, ctrl, nstep, q_init=q_init)
         steps += e * nstep

@@ -19,6 +19,10 @@ import numpy as np
 from sim.errors import SimError
 
 MIN_SAMPLES = 12
+# Columns of the Hankel matrix. More than the model order is enough for noise-free simulation
+# data, and OpenBLAS runs LAPACK on wider matrices multi-threaded, which is 20-50x slower on a
+# busy 2-core machine than doing it on one thread.
+MAX_PENCIL = 30
 
 
 @dataclass(frozen=True)
@@ -51,7 +55,7 @@ def signal_poles(x: np.ndarray, dt: float, max_order: int = 24,
     """Continuous-time poles and complex amplitudes of ``x[k] ~ sum_i b_i exp(s_i k dt)``.
 
     Args:
-        x: (N,) samples of a free response.
+        x: (N,) samples of a free response (a few hundred at most keeps LAPACK fast).
         dt: Sample period in [s].
         max_order: Most exponentials fitted.
         rtol: Singular values below ``rtol`` times the largest are treated as noise.
@@ -62,7 +66,7 @@ def signal_poles(x: np.ndarray, dt: float, max_order: int = 24,
     x = np.asarray(x, dtype=float)
     if x.ndim != 1 or x.size < MIN_SAMPLES or not np.all(np.isfinite(x)):
         raise SimError(f"a mode fit needs at least {MIN_SAMPLES} finite samples, got {x.shape}")
-    pencil = x.size // 3
+    pencil = min(x.size // 3, max(MAX_PENCIL, max_order + 2))
     hankel = np.lib.stride_tricks.sliding_window_view(x, pencil + 1)
     _, singular, vt = np.linalg.svd(hankel, full_matrices=False)
     if singular[0] == 0.0:

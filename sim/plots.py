@@ -109,8 +109,9 @@ def plot_delay(rows: Sequence[dict], path: str | os.PathLike) -> None:
             color = _COLORS[k % len(_COLORS)]
             panel.plot(eta, [r["measured_delay_ms"] for r in line], "-o", color=color, ms=4,
                        label=f"ω_n = {w:g} measured")
+            theory = "exact −φ/ω of H(s)" if mode == "continuous" else "discrete-time prediction"
             panel.plot(eta, [r["theory_delay_ms"] for r in line], "--", color=color,
-                       label="theory" if k == 0 else None)
+                       label=theory if k == 0 else None)
             panel.plot(eta, [r["approx_delay_ms"] for r in line], ":", color=color, lw=1,
                        label="2(1 − η)/ω_n" if k == 0 else None)
         title = ("targets every physics step" if mode == "continuous"
