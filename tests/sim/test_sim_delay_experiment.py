@@ -147,9 +147,18 @@ def test_calibration_interrupted_leaves_no_file(tmp_path):
     env = dict(os.environ, PYTHONPATH=os.getcwd())
     process = subprocess.Popen([sys.executable, "-m", "server.cli", "calibrate-impedance",
                                 "--out", str(out), "--plot", str(tmp_path / "c.png")],
-                               env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    time.sleep(4.0)
+                               env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    # Interrupt once the calibration runs (its progress bar is on stderr).
+    seen, deadline = b"", time.monotonic() + 120
+    while b"impedance calibration" not in seen and time.monotonic() < deadline:
+        chunk = process.stderr.read1(256)
+        if not chunk:
+            break
+        seen += chunk
+    assert b"impedance calibration" in seen, seen
+    time.sleep(0.5)
     assert process.poll() is None, "the calibration finished before it could be interrupted"
     process.send_signal(signal.SIGINT)
     assert process.wait(timeout=60) == 130
+    process.stderr.close()
     assert list(tmp_path.iterdir()) == []

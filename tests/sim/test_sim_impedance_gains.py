@@ -121,14 +121,17 @@ def test_save_and_load_round_trip(tmp_path):
 @pytest.mark.slow
 def test_different_random_initial_gains_converge_to_the_same_inertia():
     # Two whole-body calibrations from random initial gains (log-uniform within 4x of the
-    # diagonal, different per seed). E = 6 and a 2% tolerance keep the test's cost down; the
-    # shipped file used E = 8 and 1%.
-    results = [calibrate_impedance(ImpedanceCalibrationCfg(seed=seed, environments=6,
-                                                           tolerance=0.02))
+    # diagonal, different per seed). To keep the cost down: E = 6, a 2% tolerance, and
+    # ω_n = 15 (shorter periods); with gravity compensated M_eff does not depend on ω_n (the
+    # closed loop only scales in time), which the comparison with the ω_n = 10 file checks.
+    results = [calibrate_impedance(ImpedanceCalibrationCfg(omega_n=15.0, seed=seed,
+                                                           environments=6, tolerance=0.02))
                for seed in (11, 12)]
     first, second = results
     assert first.converged and second.converged
     assert not np.allclose(first.history_kp[0], second.history_kp[0], rtol=0.1)
+    shipped = load_gains()
     for name in ("left_elbow_joint", "left_hip_pitch_joint"):
         a, b = first.m_eff[first.joint(name)], second.m_eff[second.joint(name)]
         assert a == pytest.approx(b, rel=0.05), name
+        assert a == pytest.approx(shipped.joints[name].m_eff, rel=0.05), name
