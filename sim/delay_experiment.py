@@ -20,7 +20,6 @@ from __future__ import annotations
 import json
 import os
 import sys
-import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
@@ -270,10 +269,3 @@ def write_rows_json(rows: list[dict[str, object]], path: str | os.PathLike) -> N
     tmp.write_text(text)
     os.replace(tmp, path)
 
-
-def timed_delay_experiment(cfg: DelayExperimentCfg | None = None,
-                           progress: bool = False) -> tuple[list[dict[str, object]], float]:
-    """`run_delay_experiment` and its wall time in [s] (model building included)."""
-    start = time.perf_counter()
-    rows = run_delay_experiment(cfg, progress=progress)
-    return rows, time.perf_counter() - start

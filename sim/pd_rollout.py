@@ -23,7 +23,7 @@ import mujoco
 import numpy as np
 from mujoco import rollout as mj_rollout
 
-from sim.errors import SimError
+from sim.errors import SimError, UnknownJointError
 from sim.model import G1ModelCfg, build_g1_spec
 
 _FULL = mujoco.mjtState.mjSTATE_FULLPHYSICS.value
@@ -62,7 +62,7 @@ def g1_pd_model(timestep: float = 0.001) -> mujoco.MjModel:
 
 
 class PDRollout:
-    """Batched rollouts of one fixed-base model under per-rollout PD gains.
+    """Batched rollouts of one fixed-base model under per-rollout PD gains (one caller at a time).
 
     Args:
         model: A model from `pd_servo_spec` (one actuator per hinge, joint transmission).
@@ -109,8 +109,6 @@ class PDRollout:
         try:
             return self.joint_names.index(name)
         except ValueError:
-            from sim.errors import UnknownJointError
-
             raise UnknownJointError(name, self.joint_names) from None
 
     def mass_matrix_diagonal(self) -> np.ndarray:
