@@ -10,6 +10,7 @@ from controller.errors import ControllerError
 from server.cli_recordings import add_bench_recording, add_episodes, add_export, add_replay_compare
 from server.errors import ServerError
 from server.serve_cli import add_serve
+from server.dynamics_cli import add_bench_impedance, add_calibrate_impedance, add_experiment
 from sim.errors import SimError
 
 # Errors whose message is written for the user: print it, no traceback.
@@ -54,6 +55,7 @@ def _add_bench(commands: argparse._SubParsersAction) -> None:
     _add_bench_ingest(benches)
     _add_bench_server(benches)
     add_bench_recording(benches)
+    add_bench_impedance(benches)
 
     pol = benches.add_parser("policy", help="inference latency: the paper's MLP (ONNX and "
                              "TorchScript, 1 and default threads) and the holosoma nets")
@@ -178,7 +180,8 @@ def _add_publish(commands: argparse._SubParsersAction) -> None:
 
 
 _COMMANDS: tuple[Callable[[argparse._SubParsersAction], None], ...] = (
-    add_serve, _add_stand, _add_bench, _add_publish, add_export, add_episodes, add_replay_compare)
+    add_serve, _add_stand, add_calibrate_impedance, add_experiment, _add_publish, add_export,
+    add_episodes, add_replay_compare, _add_bench)
 
 
 def build_parser() -> argparse.ArgumentParser:
