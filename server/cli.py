@@ -8,9 +8,9 @@ from collections.abc import Callable, Sequence
 
 from controller.errors import ControllerError
 from server.cli_recordings import add_bench_recording, add_episodes, add_export, add_replay_compare
+from server.dynamics_cli import add_bench_impedance, add_calibrate_impedance, add_experiment
 from server.errors import ServerError
 from server.serve_cli import add_serve
-from server.dynamics_cli import add_bench_impedance, add_calibrate_impedance, add_experiment
 from sim.errors import SimError
 
 # Errors whose message is written for the user: print it, no traceback.
