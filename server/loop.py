@@ -64,6 +64,9 @@ class LoopCfg:
     realtime: Pace on the wall clock; False is lock-step.
     auto_calibrate_after_s: Calibrate this long after the source's first frame (the operator
         starts in the calibration pose); None waits for a Calibrate command.
+    gains_file: Effective inertias M_eff per joint (`extremcontrol calibrate-impedance`); the
+        shipped ω_n = 10 calibration if None. kp = M_eff ω_n², kd = 2 ζ M_eff ω_n at any ω_n
+        (M_eff does not depend on ω_n on this model: docs/dynamics.md).
     max_catchup_s: A real-time stall longer than this re-anchors the clock.
     latency_window_s: Window of the rolling latency estimates [s].
     safety: Stale-stream handling.
@@ -82,6 +85,7 @@ class LoopCfg:
     coupling_compensation: bool = True
     realtime: bool = True
     auto_calibrate_after_s: float | None = 1.0
+    gains_file: str | None = None
     max_catchup_s: float = 0.25
     latency_window_s: float = 10.0
     safety: SafetyCfg = field(default_factory=SafetyCfg)
@@ -104,8 +108,7 @@ class TeleopLoop:
     store: The FrameStore that ingestion fills (zenoh) or the loop pumps (lock-step).
     stream: Lock-step source: an object with `payloads_until(t_s)`; None in real time.
     calibrations: Where calibrations are saved and loaded.
-    inertia: (29,) effective inertias for the gains; the standing pose's mass-matrix diagonal
-        if None.
+    inertia: (29,) effective inertias for the gains, overriding `cfg.gains_file`.
     """
 
     def __init__(self, cfg: LoopCfg, store, stream=None,
@@ -157,7 +160,8 @@ class TeleopLoop:
         self._standing_links = standing_link_poses()
         self._last_targets = None
         self._stand_pelvis = self.sim.pelvis_pose()
-        inertia = self._inertia if self._inertia is not None else _standing_inertia()
+        inertia = (self._inertia if self._inertia is not None
+                   else calibrated_inertia(self.cfg.gains_file, self.sim.joint_names))
         self.gains = JointGains(self.sim.joint_names, inertia)
         self._coupling = np.zeros((29, 29))
         self.gains.own(self.policy.gains, self.policy.gain_mask)
@@ -621,13 +625,19 @@ def calibration_summary(calibration: MappingCalibration) -> dict:
     return {k: data[k] for k in keep if k in data}
 
 
-_STANDING_INERTIA: np.ndarray | None = None
+_INERTIA_CACHE: dict[str | None, np.ndarray] = {}
 
 
-def _standing_inertia() -> np.ndarray:
-    """Mass-matrix diagonal of the fixed-base G1 in the standing pose (cached)."""
-    global _STANDING_INERTIA
-    if _STANDING_INERTIA is None:
-        sim = G1Sim(G1ModelCfg(base_mode="fixed", floor=False))
-        _STANDING_INERTIA = sim.joint_inertia_diagonal()
-    return _STANDING_INERTIA.copy()
+def calibrated_inertia(path: str | None, joint_names) -> np.ndarray:
+    """(29,) M_eff from a gains file (the shipped one if None), in `joint_names` order."""
+    from sim.impedance_gains import load_gains
+
+    if path not in _INERTIA_CACHE:
+        _INERTIA_CACHE[path] = load_gains(path).m_eff(list(joint_names))
+    return _INERTIA_CACHE[path].copy()
+
+
+def standing_inertia() -> np.ndarray:
+    """Mass-matrix diagonal of the fixed-base G1 in the standing pose (the uncalibrated M)."""
+    sim = G1Sim(G1ModelCfg(base_mode="fixed", floor=False))
+    return sim.joint_inertia_diagonal()

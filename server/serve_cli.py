@@ -35,6 +35,10 @@ def add_serve(commands: argparse._SubParsersAction) -> None:
     p.add_argument("--policy-hz", type=float, default=50.0)
     p.add_argument("--timestep", type=float, default=0.001, help="physics step dt_sim in s")
     p.add_argument("--no-gravity-compensation", action="store_true")
+    p.add_argument("--no-coupling-compensation", action="store_true",
+                   help="no inertial coupling torque on the joints an IK policy drives")
+    p.add_argument("--gains", default=None, metavar="FILE",
+                   help="impedance gains file (default: the shipped omega_n = 10 calibration)")
     p.add_argument("--calibration", default=None, metavar="FILE", help="load this calibration")
     p.add_argument("--zenoh-config", default=None, metavar="FILE", help="zenoh JSON5 config")
     p.add_argument("--listen", nargs="*", default=None, metavar="ENDPOINT",
@@ -60,6 +64,8 @@ def _configs(args: argparse.Namespace):
     loop = LoopCfg(timestep=args.timestep, policy_hz=args.policy_hz, policy=args.policy,
                    base_mode=args.base_mode, source=args.source, omega_n=args.omega_n,
                    eta=args.eta, gravity_compensation=not args.no_gravity_compensation,
+                   coupling_compensation=not args.no_coupling_compensation,
+                   gains_file=args.gains,
                    realtime=not args.fast)
     operator = OperatorCfg(
         body=HumanBody(height_m=args.operator_height, arm_length_m=args.arm_length),
