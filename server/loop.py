@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from controller.calibration import MappingCalibration, calibrate
-from controller.errors import CalibrationError, DelayEstimationError
+from controller.errors import CalibrationError
 from controller.mapping import CartesianMapping
 from controller.quaternion import quat_from_yaw, quat_mul, quat_to_matrix, yaw_of
 from controller.tracking import link_errors
@@ -30,9 +30,11 @@ from policies.base import Policy, PolicyInput, RobotState
 from policies.rollout import foot_contact_forces
 from server import commands as cmd
 from server.calibrations import CalibrationStore
-from server.errors import CommandRejected, ServerError
+from server.errors import ServerError
 from server.frames import PoseFrame
 from server.latency import LatencyTracker
+from server.loop_commands import LoopCommands
+from server.loop_status import LoopStatus
 from server.policy_registry import make_policy, policy_base_mode
 from server.safety import SafetyCfg, SafetyMonitor
 from server.snapshot import Snapshot
@@ -102,7 +104,7 @@ class LoopCfg:
 TickListener = Callable[[TickRecord], None]
 
 
-class TeleopLoop:
+class TeleopLoop(LoopCommands, LoopStatus):
     """Args:
     cfg: Loop configuration.
     store: The FrameStore that ingestion fills (zenoh) or the loop pumps (lock-step).
@@ -448,182 +450,6 @@ class TeleopLoop:
                           pelvis_quat=pelvis_quat, pelvis_linear_velocity=linear,
                           pelvis_angular_velocity=angular, link_positions=positions,
                           link_quats=quats, foot_forces=foot_contact_forces(sim))
-
-    # ------------------------------------------------------------------ commands
-    def _apply_commands(self) -> None:
-        for pending in self.commands.drain():
-            try:
-                result = self._apply(pending.command)
-            except (CommandRejected, CalibrationError) as exc:
-                cmd.resolve(pending.future, error=CommandRejected(str(exc)))
-            except Exception as exc:  # noqa: BLE001 - no command may kill the loop
-                cmd.resolve(pending.future, error=CommandRejected(
-                    f"{type(pending.command).__name__} failed: {type(exc).__name__}: {exc}"))
-            else:
-                cmd.resolve(pending.future, result)
-
-    def _apply(self, command: cmd.Command):
-        handler = self.command_handlers.get(type(command))
-        if handler is not None:
-            return handler(command)
-        if isinstance(command, cmd.SetTuning):
-            fields = {k: v for k, v in vars(command).items() if v is not None}
-            self.tuning = updated(self.tuning, **fields)
-            self._kp, self._kd, self._eta = self.gains.compute(self.tuning)
-            return self.tuning.as_dict()
-        if isinstance(command, cmd.Calibrate):
-            frame = self.store.latest(self.source)
-            if frame is None:
-                raise CommandRejected(f"no frames from source {self.source!r}: is the streamer "
-                                      "running and mapped to all six links?")
-            calibration = calibrate(frame.positions, frame.quats, self.robot_pose)
-            self._set_calibration(calibration, command.operator)
-            return calibration_summary(calibration)
-        if isinstance(command, cmd.SaveCalibration):
-            if self.calibration is None:
-                raise CommandRejected("nothing to save: calibrate first")
-            path = self._store().save(command.name, self.calibration)
-            self.calibration_name = command.name
-            return {"saved": str(path)}
-        if isinstance(command, cmd.LoadCalibration):
-            calibration = self._store().load(command.name)
-            self._set_calibration(calibration, command.name)
-            return calibration_summary(calibration)
-        if isinstance(command, cmd.SetSource):
-            if command.source not in self.known_sources():
-                known = ", ".join(self.known_sources()) or "none seen yet"
-                raise CommandRejected(f"unknown source {command.source!r} (seen: {known})")
-            self.source = command.source
-            self._last_seq = None
-            self._first_capture_ns = None
-            return {"source": self.source}
-        if isinstance(command, cmd.SetPolicy):
-            policy_base_mode(command.policy)  # validates the name first
-            self._build(command.policy)
-            return {"policy": self.policy.name, "base_mode": self.base_mode}
-        if isinstance(command, cmd.Resume):
-            frame = self.store.latest(self.source)
-            fresh = frame is not None and (
-                self.clock_ns() - frame.receive_ns <= self.cfg.safety.stale_after_s * 1e9)
-            self.safety.resume(fresh, self._mapping is not None)
-            self.policy.reset(self._robot_state(), self.default_pose)
-            return {"safety": self.safety.state}
-        if isinstance(command, cmd.SetMotion):
-            if self.motion_handler is None:
-                raise CommandRejected("this server runs no synthetic operator")
-            try:
-                return self.motion_handler(command.motion)
-            except ServerError as exc:
-                raise CommandRejected(str(exc)) from None
-        raise CommandRejected(f"{type(command).__name__} is not supported by this server")
-
-    def _store(self) -> CalibrationStore:
-        if self.calibrations is None:
-            raise CommandRejected("this server has no calibration folder")
-        return self.calibrations
-
-    def set_calibration(self, calibration: MappingCalibration, name: str | None = None) -> None:
-        """Use `calibration` from now on (call from the loop thread, e.g. a command handler)."""
-        self._set_calibration(calibration, name)
-
-    def _set_calibration(self, calibration: MappingCalibration, name: str | None) -> None:
-        self.calibration = calibration
-        self.calibration_name = name
-        self.calibration_error = ""
-        self._mapping = CartesianMapping(calibration)
-        self.calibrated_at_s = self.sim.time
-        self.latency.clear()
-        self.safety.recalibrated()
-
-    def load_calibration_file(self, path: str) -> None:
-        """Use a saved calibration file instead of calibrating (e.g. `--calibration FILE`)."""
-        from server.calibrations import load_calibration_file
-
-        self._set_calibration(load_calibration_file(path), str(path))
-
-    def known_sources(self) -> list[str]:
-        sources = set(self.store.sources())
-        if self.stream is not None:
-            sources.add(getattr(self.stream, "source", self.source))
-        return sorted(sources)
-
-    # ------------------------------------------------------------------ estimates and state
-    def _refresh_estimates(self) -> None:
-        window = self.cfg.latency_window_s
-        for key, estimate in (("e2e_ms", self.latency.end_to_end_s),
-                              ("control_delay_ms", self.latency.control_delay_s)):
-            try:
-                self._latest_estimates[key] = 1e3 * estimate(window)
-            except DelayEstimationError:
-                self._latest_estimates[key] = None
-
-    def tracking_means(self, recent: bool = False) -> dict[str, float] | None:
-        """Mean E_pos, E_l_pos, E_l_rot over the run (or the last 5 s)."""
-        if recent:
-            if not self._recent_errors:
-                return None
-            errors = np.mean(self._recent_errors, axis=0)
-        elif self._tracking_count:
-            errors = self._tracking_sum / self._tracking_count
-        else:
-            return None
-        # The pelvis is excluded from the local means (it is their frame).
-        return {"E_pos": float(errors[0].mean()), "E_l_pos": float(errors[1, 1:].mean()),
-                "E_l_rot": float(errors[2, 1:].mean())}
-
-    def tracking_by_link(self) -> dict[str, dict[str, float]] | None:
-        if not self._tracking_count:
-            return None
-        from controller.links import LINK_NAMES
-
-        errors = self._tracking_sum / self._tracking_count
-        return {name: {"E_pos": float(errors[0, i]), "E_l_pos": float(errors[1, i]),
-                       "E_l_rot": float(errors[2, i])} for i, name in enumerate(LINK_NAMES)}
-
-    def status(self) -> dict:
-        wall = getattr(self, "_wall_start", None)
-        rtf = None
-        if wall is not None and self.cfg.realtime:
-            rtf = self.sim.time / max((time.monotonic_ns() - wall) * 1e-9, 1e-9)
-        return {
-            "policy": self.policy.name, "base_mode": self.base_mode, "source": self.source,
-            "sources": self.known_sources(), "realtime": self.cfg.realtime,
-            "calibrated": self._mapping is not None, "calibration_name": self.calibration_name,
-            "calibration_error": self.calibration_error,
-            "calibration": (calibration_summary(self.calibration)
-                            if self.calibration is not None else None),
-            "tuning": self.tuning.as_dict(), "ticks": self.ticks,
-            "deadline_misses": self.deadline_misses, "stalls": self.stalls, "rtf": rtf,
-            "timestep": self.cfg.timestep, "policy_hz": self.cfg.policy_hz,
-            "latency": dict(self._latest_estimates), "tracking": self.tracking_means(True),
-            "holds": self.safety.holds,
-            **{key: extra() for key, extra in self.status_extras.items()},
-        }
-
-    def _make_snapshot(self, frame, targets, torque) -> Snapshot:
-        sim = self.sim
-        positions, quats = sim.link_poses()
-        status = self.status() if self.ticks % 10 == 0 or self.ticks < 2 else {
-            **self._snapshot.status, "ticks": self.ticks}
-        return Snapshot(
-            tick=self.ticks, time_s=sim.time, qpos=sim.data.qpos.copy(), q=sim.q, qd=sim.qd,
-            q_target=self._q_target.copy(),
-            torque=np.zeros(29) if torque is None else torque, link_positions=positions,
-            link_quats=quats,
-            target_positions=None if targets is None else targets[0],
-            target_quats=None if targets is None else targets[1],
-            operator_positions=None if frame is None else frame.positions,
-            operator_quats=None if frame is None else frame.quats,
-            safety=self.safety.state, safety_reason=self.safety.reason, status=status)
-
-
-def calibration_summary(calibration: MappingCalibration) -> dict:
-    """Anthropometrics and scales of a calibration, for the console and API."""
-    data = calibration.to_dict()
-    keep = ("human_pelvis_height", "robot_pelvis_height", "scale", "human_arm_lengths",
-            "robot_arm_lengths", "human_shoulders", "robot_shoulders", "heading", "origin")
-    return {k: data[k] for k in keep if k in data}
-
 
 _INERTIA_CACHE: dict[str | None, np.ndarray] = {}
 
