@@ -16,6 +16,7 @@ from sim.g1 import (
 )
 from sim.joint_tracking import SineTrackingCfg, SineTrackingResult, track_sine
 from sim.model import BASE_MODES, G1ModelCfg, build_g1_model, build_g1_spec, load_g1_spec
+from sim.render import render_keyframe
 from sim.simulation import G1Sim
 
 __all__ = [
@@ -38,6 +39,7 @@ __all__ = [
     "joint_group",
     "load_g1_spec",
     "motor_for_joint",
+    "render_keyframe",
     "robot_calibration_pose",
     "track_sine",
 ]
