@@ -103,15 +103,17 @@ class TeleopServer:
         if cfg.publish_state:
             self.state_publisher = StatePublisher(self.ingest.session, self.loop.sim.joint_names)
             self.loop.listeners.append(self.state_publisher.on_tick)
+        if cfg.console:
+            from console.app import ConsoleServer
+
+            # Before the loop runs: building the 3D scene takes seconds of CPU that would
+            # otherwise starve the stream and trip the safe hold right after calibration.
+            self.console = ConsoleServer(self.loop, host=cfg.host, port=cfg.console_port)
+            self.console.start()
         if self.publisher is not None:
             self.publisher.start()
         self._spawn("loop", lambda: self.loop.run_realtime(self._stop.is_set))
         self._start_api()
-        if cfg.console:
-            from console.app import ConsoleServer
-
-            self.console = ConsoleServer(self.loop, host=cfg.host, port=cfg.console_port)
-            self.console.start()
         return self
 
     def _operator_stream(self):

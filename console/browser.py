@@ -1,0 +1,39 @@
+"""A headless Chromium for the console's browser test and benchmark (Playwright, the system's
+Chromium: no browser is ever downloaded).
+"""
+
+from __future__ import annotations
+
+import os
+
+CHROMIUM = os.environ.get("EXTREMCONTROL_CHROMIUM", "/usr/bin/chromium")
+# Software WebGL (SwiftShader) where there is no GPU; no sandbox inside containers.
+CHROMIUM_ARGS = ("--no-sandbox", "--disable-gpu", "--enable-unsafe-swiftshader",
+                 "--disable-background-networking")
+
+
+def launch_chromium(playwright, **kwargs):
+    """`playwright.chromium.launch` on the system Chromium, headless."""
+    if not os.path.exists(CHROMIUM):
+        raise FileNotFoundError(f"no Chromium at {CHROMIUM}: install Debian's chromium package "
+                                "or set EXTREMCONTROL_CHROMIUM")
+    return playwright.chromium.launch(executable_path=CHROMIUM, args=list(CHROMIUM_ARGS),
+                                      headless=True, **kwargs)
+
+
+def wait_for_console(page, timeout_s: float = 120.0) -> None:
+    """Wait until the console's panels are built in `page` (its first browser may take long)."""
+    page.get_by_role("button", name="Take control").wait_for(timeout=timeout_s * 1e3)
+
+
+def dismiss_notifications(page) -> None:
+    """Hide the notifications on the page (viser warns about software WebGL, for one), e.g.
+    before a screenshot."""
+    page.add_style_tag(content=".mantine-Notification-root { display: none !important; }")
+
+
+def field(page, label: str):
+    """The input of the console field labelled `label` (viser's text fields are not associated
+    with their labels, so `get_by_label` does not find them)."""
+    return page.locator(f"xpath=//label[normalize-space()='{label}']"
+                        "/ancestor::div[contains(@class, 'mantine-Flex-root')][1]//input").first

@@ -1,0 +1,111 @@
+"""Tuning: η per joint group, the indirect drives' η, ω_n and ζ; the bound and the theoretical
+and measured control delays next to them.
+
+Edits are staged and sent together with *Apply*: a number field reports every keystroke, and
+typing "25" must not pass through ω_n = 2 on the robot. A refused change (out of range, above
+the bound, not in control) changes nothing, and the fields return to the values in force.
+"""
+
+from __future__ import annotations
+
+import math
+
+import viser
+
+from console.session import Panel
+from console.theory_readout import THEORY_OMEGA, tuning_markdown
+from server import commands as cmd
+from server.tuning import OMEGA_N_RANGE
+
+FIELDS: tuple[tuple[str, str, float, str], ...] = (
+    ("omega_n", "ω_n (rad/s)", 0.5, "natural frequency of every joint's PD loop; kp = M ω_n², "
+     f"kd = 2 ζ M ω_n; allowed {OMEGA_N_RANGE[0]:g}–{OMEGA_N_RANGE[1]:g} rad/s"),
+    ("zeta", "ζ", 0.05, "damping ratio (1: critically damped, as in the paper)"),
+    ("eta_arms", "η arms", 0.01, "velocity feedforward ratio of the arm joints"),
+    ("eta_legs", "η legs", 0.01, "velocity feedforward ratio of the hips and knees"),
+    ("eta_waist", "η waist", 0.01, "velocity feedforward ratio of the waist yaw"),
+)
+INDIRECT_TEXT = "ankles, waist roll and pitch (driven through linkages)"
+
+
+def in_force(tuning: dict) -> dict[str, float]:
+    """The editable fields' values from `Tuning.as_dict()`."""
+    eta = tuning["eta"]
+    return {"omega_n": float(tuning["omega_n"]), "zeta": float(tuning["zeta"]),
+            "eta_arms": float(eta["arms"]), "eta_legs": float(eta["legs"]),
+            "eta_waist": float(eta["waist"]), "eta_indirect": float(tuning["eta_indirect"])}
+
+
+def staged_changes(fields: dict[str, float], current: dict[str, float]) -> dict[str, float]:
+    """The fields whose edited value differs from the value in force."""
+    return {name: value for name, value in fields.items()
+            if not math.isclose(value, current[name], rel_tol=0.0, abs_tol=1e-9)}
+
+
+def indirect_label(eta_indirect: float) -> str:
+    if eta_indirect == 0.0:
+        return "fixed: η = 0 (no feedforward)"
+    return f"overridden: η = {eta_indirect:g}"
+
+
+class TuningPanel(Panel):
+    def __init__(self, session):
+        super().__init__(session)
+        gui = self.gui
+        self.inputs: dict[str, viser.GuiNumberHandle] = {}
+        start = in_force(session.console.loop.tuning.as_dict())
+        for name, label, step, hint in FIELDS:
+            self.inputs[name] = gui.add_number(label, start[name], step=step, hint=hint)
+        with gui.add_folder("Indirect drives", expand_by_default=False):
+            self.indirect = gui.add_text("η indirect", indirect_label(start["eta_indirect"]),
+                                         disabled=True, hint=INDIRECT_TEXT)
+            self.inputs["eta_indirect"] = gui.add_number(
+                "override η", start["eta_indirect"], step=0.01,
+                hint=f"feedforward ratio of the {INDIRECT_TEXT}; 0 as in the paper")
+        buttons = gui.add_button_group("Tuning", ("Apply", "Revert"))
+        buttons.on_click(self._clicked)
+        self.answer = gui.add_markdown("Edit the values, then press **Apply**.")
+        self.theory = gui.add_markdown("")
+        self._shown_in_force: dict[str, float] | None = None
+
+    def _clicked(self, event) -> None:
+        if event.target.value == "Revert":
+            self._show(in_force(self.session.console.loop.tuning.as_dict()), force=True)
+            self.session.put(self.answer, "content", "reverted to the values in force")
+            return
+        current = in_force(self.session.console.loop.tuning.as_dict())
+        changes = staged_changes({n: float(h.value) for n, h in self.inputs.items()}, current)
+        if not changes:
+            self.session.notify("Tuning", "nothing to apply: the values are those in force")
+            return
+        self.session.send(cmd.SetTuning(**changes), on_ok=lambda r: self._applied(changes, r),
+                          on_refused=self._refused, quiet=True)
+
+    def _applied(self, changes: dict[str, float], result: dict) -> None:
+        self._show(in_force(result), force=True)
+        text = ", ".join(f"{n.replace('_', ' ')} {v:g}" for n, v in changes.items())
+        self.session.put(self.answer, "content", f"✔ applied: {text}")
+        self.session.notify("Tuning applied", text)
+
+    def _refused(self, message: str) -> None:
+        self._show(in_force(self.session.console.loop.tuning.as_dict()), force=True)
+        self.session.put(self.answer, "content",
+                         f"✖ **refused:** {message} — nothing changed")
+
+    def _show(self, values: dict[str, float], force: bool = False) -> None:
+        """Put the values in force in the fields (`force`: also over the browser's edits)."""
+        for name, handle in self.inputs.items():
+            if force:
+                self.session.forget(handle, "value")
+            self.session.put(handle, "value", values[name])
+        self.session.put(self.indirect, "value", indirect_label(values["eta_indirect"]))
+        self._shown_in_force = values
+
+    def refresh(self, view) -> None:
+        current = in_force(view.tuning)
+        if current != self._shown_in_force:
+            # Changed elsewhere (API, another browser): show what is in force now.
+            self._show(current, force=True)
+        measured = (view.status.get("latency") or {}).get("control_delay_ms")
+        self.session.put(self.theory, "content",
+                         tuning_markdown(view.tuning, measured, THEORY_OMEGA))
