@@ -1,0 +1,146 @@
+"""The console in a real headless Chromium against a real running server (zenoh on loopback, the
+loop thread, the API): calibrate, tune η, an out-of-range ω_n refused, control held by one browser.
+
+Software WebGL makes every page action take seconds here, so this is one test function that
+walks the operator's path, with generous timeouts. It saves the README's screenshot.
+"""
+
+from __future__ import annotations
+
+import socket
+import time
+from pathlib import Path
+
+import httpx
+import pytest
+
+pytest.importorskip("playwright")
+from playwright.sync_api import expect, sync_playwright  # noqa: E402
+
+from console.browser import (  # noqa: E402
+    CHROMIUM,
+    dismiss_notifications,
+    field,
+    launch_chromium,
+    wait_for_console,
+)
+from server.headless import OperatorCfg  # noqa: E402
+from server.loop import LoopCfg  # noqa: E402
+from server.runtime import ServeCfg, TeleopServer  # noqa: E402
+from server.safety import SafetyCfg  # noqa: E402
+from server.synthetic import MotionCfg  # noqa: E402
+from server.zenoh_cfg import ZenohCfg, free_tcp_endpoint  # noqa: E402
+
+pytestmark = [pytest.mark.browser, pytest.mark.slow,
+              pytest.mark.skipif(not Path(CHROMIUM).exists(), reason="no system Chromium")]
+SCREENSHOT = Path(__file__).resolve().parents[2] / "docs" / "img" / "console.png"
+T = 60_000  # ms: one page action under software WebGL on a loaded machine
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture(scope="module")
+def served(tmp_path_factory):
+    # The synthetic operator holds the calibration pose, and nothing calibrates until the
+    # console's button does: "calibrated" turning true can only come from the click.
+    # A browser with software WebGL can starve the in-process synthetic stream on a small
+    # machine; a longer staleness threshold keeps the safe hold for real stream losses.
+    cfg = ServeCfg(loop=LoopCfg(auto_calibrate_after_s=None,
+                                safety=SafetyCfg(stale_after_s=1.0)),
+                   operator=OperatorCfg(motion=MotionCfg(motion="calibration")),
+                   zenoh=ZenohCfg(listen=[free_tcp_endpoint()]), api_port=free_port(),
+                   console_port=free_port(), data_dir=tmp_path_factory.mktemp("data"))
+    server = TeleopServer(cfg).start()
+    # Software WebGL spends ~0.2 s drawing each scene update, which makes every page action
+    # take seconds; the 3D view stays paused while the test drives the panels, and runs at its
+    # normal rate for the screenshot.
+    server.console.cfg.render_hz = 0.0
+    api = httpx.Client(base_url=f"http://127.0.0.1:{cfg.api_port}", timeout=10.0)
+    yield server, api
+    api.close()
+    server.stop()
+
+
+def _status(api) -> dict:
+    return api.get("/api/status").json()
+
+
+def test_operator_calibrates_tunes_and_is_refused_out_of_range(served):
+    server, api = served
+    assert server.console.url.startswith("http://127.0.0.1:")  # loopback unless told otherwise
+    assert not _status(api)["calibrated"]
+    with sync_playwright() as playwright:
+        browser = launch_chromium(playwright)
+        page = browser.new_page(viewport={"width": 1600, "height": 1000})
+        page.set_default_timeout(T)
+        page.goto(server.console.url)
+        wait_for_console(page)
+        expect(page.get_by_text("(you)")).to_be_visible()  # the first browser holds control
+
+        # Calibrate: the countdown, then the loop's answer with the measured anthropometrics.
+        field(page, "Operator").fill("alice")
+        page.get_by_role("button", name="Calibrate").click()
+        expect(page.get_by_text("Calibrating in")).to_be_visible()
+        expect(page.get_by_text("✔ calibrated")).to_be_visible(timeout=2 * T)
+        status = _status(api)
+        assert status["calibrated"] and status["calibration_name"] == "alice"
+        # The panel shows the same scale the server computed (3 decimals).
+        expect(page.get_by_text(f"s = {status['calibration']['scale']:.3f}").first).to_be_visible()
+
+        # Tune η for the arms: staged in the field, sent by Apply, read back from the server.
+        page.get_by_role("tab", name="Tune").click()
+        page.get_by_label("η arms").fill("0.5")
+        page.get_by_role("button", name="Apply").click()
+        expect(page.get_by_text("✔ applied")).to_be_visible()
+        tuning = api.get("/api/tuning").json()
+        assert tuning["eta"]["arms"] == 0.5 and tuning["eta"]["legs"] == 0.9
+        assert server.loop.tuning.eta_by_group["arms"] == 0.5
+
+        # ω_n out of range: refused with the loop's message, the field reverts, nothing changes.
+        omega = page.get_by_label("ω_n (rad/s)")
+        omega.fill("100")
+        page.get_by_role("button", name="Apply").click()
+        expect(page.get_by_text("omega_n must be within").first).to_be_visible()
+        expect(omega).to_have_value("10")
+        assert api.get("/api/tuning").json() == tuning
+
+        # A second browser watches: it sees who holds control, and its commands are refused.
+        watcher = browser.new_page(viewport={"width": 1200, "height": 800})
+        watcher.set_default_timeout(T)
+        watcher.goto(server.console.url)
+        wait_for_console(watcher)
+        holder = server.console.arbiter.holder
+        expect(watcher.get_by_text(f"control: client {holder} ·")).to_be_visible()
+        watcher.get_by_role("tab", name="Tune").click()
+        watcher.get_by_label("η legs").fill("0.3")
+        watcher.get_by_role("button", name="Apply").click()
+        expect(watcher.get_by_text("holds control").first).to_be_visible()
+        watcher.close()
+        assert api.get("/api/tuning").json() == tuning
+
+        # Let the operator move (and leave a safe hold, if the loaded machine caused one).
+        page.get_by_role("tab", name="Source").click()
+        page.get_by_label("Synthetic motion").click()
+        page.get_by_role("option", name="reciprocate").click()
+        page.get_by_role("button", name="Set motion").click()
+        expect(page.get_by_text("SetMotion: done").first).to_be_visible()
+        if server.loop.safety.state in ("hold", "damped"):
+            page.get_by_role("button", name="Resume").click()
+            expect(page.get_by_text("Safety running")).to_be_visible()
+        # The README's picture, with the latency panel and its plots.
+        page.get_by_role("tab", name="Latency").click()
+        frames = server.console.scene.frames
+        server.console.cfg.render_hz = 30.0
+        time.sleep(8.0)  # a few plot refreshes and the arm moving
+        assert server.console.scene.frames > frames  # the 3D view follows the snapshots
+        dismiss_notifications(page)
+        SCREENSHOT.parent.mkdir(parents=True, exist_ok=True)
+        page.screenshot(path=str(SCREENSHOT))
+        browser.close()
+    ticks = _status(api)["ticks"]
+    time.sleep(0.5)
+    assert _status(api)["ticks"] > ticks  # the loop outlived the browsers

@@ -1,0 +1,105 @@
+"""Panel read-outs: units converted, the right numbers in the right places, nothing invented."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from console.format import (
+    calibration_markdown,
+    health_markdown,
+    latency_tracking_markdown,
+    stage_table,
+    status_line,
+)
+from console.panels.recording import episodes_markdown
+from console.panels.tuning import in_force, indirect_label, staged_changes
+from controller.calibration import calibrate
+from server.health import StreamHealth
+from server.loop import calibration_summary
+from server.synthetic import HumanBody, SyntheticOperator
+from server.tuning import Tuning, updated
+
+
+@pytest.fixture(scope="module")
+def summary(robot_calibration):
+    body = HumanBody(height_m=1.80, arm_length_m=0.70)
+    positions, quats = SyntheticOperator(body).link_poses(0.0)  # starts in the calibration pose
+    return calibration_summary(calibrate(positions, quats, robot_calibration))
+
+
+def test_calibration_shows_anthropometrics_and_scales(summary):
+    text = calibration_markdown(summary, "alice")
+    assert "Calibration **alice**" in text
+    zh, zr = summary["human_pelvis_height"], summary["robot_pelvis_height"]
+    # The scale is the pelvis height ratio (Sec. II-B), recomputed here from the two heights.
+    assert f"s = {zr / zh:.3f}" in text
+    assert f"| pelvis height | {zh:.3f} m | {zr:.3f} m |" in text
+    hl, hr = summary["human_arm_lengths"]
+    rl, _ = summary["robot_arm_lengths"]
+    assert f"| left arm | {hl:.3f} m | {rl:.3f} m | {rl / hl:.3f} |" in text
+    # The synthetic operator's arms are 0.70 m from shoulder joint to hand tracker.
+    assert hl == pytest.approx(0.70, abs=0.05) and hr == pytest.approx(0.70, abs=0.05)
+    assert "shoulder (y, z)" in text
+
+
+def test_no_calibration_says_so():
+    assert calibration_markdown(None, None) == "Not calibrated yet."
+
+
+def test_stage_table_in_milliseconds_and_only_stages_that_ran():
+    summary = {"mapping": {"p50": 0.0123, "p99": 0.0456, "max": 0.1, "count": 10},
+               "policy": {"p50": float("nan"), "p99": float("nan"), "max": float("nan"),
+                          "count": 0}}
+    text = stage_table(summary, "last 10 s")
+    assert "| mapping | 0.012 ms | 0.046 ms | 0.100 ms |" in text
+    assert "policy" not in text
+    assert "no ticks" in stage_table({"policy": summary["policy"]}, "x")
+
+
+def test_latency_next_to_tracking_with_units():
+    status = {"latency": {"e2e_ms": 47.25, "control_delay_ms": None},
+              "tracking": {"E_pos": 0.0123, "E_l_pos": 0.0041, "E_l_rot": math.radians(2.0)},
+              "rtf": 0.99712, "deadline_misses": 4, "stalls": 1, "ticks": 900}
+    text = latency_tracking_markdown(status)
+    assert "**47.2 ms**" in text and "| control delay | **–** |" in text
+    assert "12.3 mm" in text and "4.1 mm" in text and "(2.0°)" in text
+    assert "0.997" in text and "| missed deadlines | 4 (stalls 1, ticks 900) |" in text
+
+
+def test_stream_health_rows_and_rejections_by_cause():
+    health = {"mocap": StreamHealth(source="mocap", frames=1200, rate_hz=119.8, jitter_ms=0.42,
+                                    age_ms=3.0, last_seq=1199, stale=False,
+                                    rejected={"non_finite": 2}),
+              "old": StreamHealth(source="old", frames=5, rate_hz=0.0, jitter_ms=0.0,
+                                  age_ms=math.inf, last_seq=4, stale=True)}
+    text = health_markdown(health, {"non_finite": 2, "malformed": 0}, active="mocap")
+    assert "| **mocap** | 119.8 Hz | 0.42 ms | 3 ms | 1200 | 2 |" in text
+    assert "| old ⚠ stale | 0.0 Hz | 0.00 ms | – | 5 | 0 |" in text
+    assert text.endswith("Rejected frames by cause: non_finite 2")
+    assert "none" in health_markdown({}, {"malformed": 0}, active="x")
+
+
+def test_status_line_names_state_reason_policy_and_source():
+    line = status_line("hold", "operator stream stale",
+                       {"policy": "ik", "base_mode": "harness", "source": "synthetic"})
+    assert line == ("⚠ **hold** — operator stream stale · policy ik · base harness · "
+                    "source synthetic")
+
+
+def test_tuning_fields_in_force_and_only_real_edits_are_staged():
+    tuning = updated(Tuning(), eta_arms=0.5, omega_n=12.0).as_dict()
+    current = in_force(tuning)
+    assert current == {"omega_n": 12.0, "zeta": 1.0, "eta_arms": 0.5, "eta_legs": 0.9,
+                       "eta_waist": 0.9, "eta_indirect": 0.0}
+    edited = {**current, "eta_legs": 0.3, "omega_n": 12.0 + 1e-12}
+    assert staged_changes(edited, current) == {"eta_legs": 0.3}
+    assert indirect_label(0.0).startswith("fixed")
+    assert indirect_label(0.25) == "overridden: η = 0.25"
+
+
+def test_episode_list_newest_first():
+    episodes = [{"name": "ep1", "task": "pick", "duration_s": 3.0}, "ep2"]
+    assert episodes_markdown(episodes).split("\n") == ["- ep2", "- **ep1** pick · 3.0 s"]
+    assert "no episodes" in episodes_markdown(None).lower()
