@@ -51,6 +51,7 @@ def _add_bench(commands: argparse._SubParsersAction) -> None:
 
     m.set_defaults(run=run)
     _add_bench_ingest(benches)
+    _add_bench_console(benches)
 
 
 def _add_bench_ingest(benches: argparse._SubParsersAction) -> None:
@@ -68,6 +69,24 @@ def _add_bench_ingest(benches: argparse._SubParsersAction) -> None:
 
         write_json(run_ingest_benchmark(frames=args.frames, latency_s=args.latency_s,
                                         cross_process=not args.no_cross_process), args.json)
+        return 0
+
+    p.set_defaults(run=run)
+
+
+def _add_bench_console(benches: argparse._SubParsersAction) -> None:
+    p = benches.add_parser("console", help="loop real time with and without the console open "
+                                           "in a headless browser")
+    p.add_argument("--json", default="-", metavar="FILE", help="output file, '-' for stdout")
+    p.add_argument("--duration", type=float, default=30.0, help="seconds per phase")
+    p.add_argument("--timestep", type=float, default=0.001, help="physics step dt_sim in s")
+
+    def run(args: argparse.Namespace) -> int:
+        from console.bench import run_console_benchmark
+        from server.bench_mapping import write_json
+
+        write_json(run_console_benchmark(duration_s=args.duration, timestep=args.timestep),
+                   args.json)
         return 0
 
     p.set_defaults(run=run)
