@@ -71,14 +71,17 @@ class ConsoleServer:
     host: Interface to bind (127.0.0.1 unless the server was told otherwise).
     port: HTTP/websocket port of the console.
     cfg: Rates and timings.
+    token: The server's token when it is exposed beyond loopback: taking control then needs it,
+        and no browser gets control by connecting first.
     """
 
     def __init__(self, loop, host: str = "127.0.0.1", port: int = 8080,
-                 cfg: ConsoleCfg | None = None):
+                 cfg: ConsoleCfg | None = None, token: str | None = None):
         self.loop = loop
         self.host, self.port = host, port
         self.cfg = cfg or ConsoleCfg()
-        self.arbiter = ControlArbiter()
+        self.token = token
+        self.arbiter = ControlArbiter(auto_grant=token is None)
         self.latency_history = RollingSeries(LATENCY_SERIES, self.cfg.history_window_s)
         self.tracking_history = RollingSeries(TRACKING_SERIES, self.cfg.history_window_s)
         self.workers = ThreadPoolExecutor(max_workers=4, thread_name_prefix="console")
@@ -143,7 +146,9 @@ class ConsoleServer:
 
     def _disconnect(self, client: viser.ClientHandle) -> None:
         with self._sessions_lock:
-            self._sessions.pop(client.client_id, None)
+            session = self._sessions.pop(client.client_id, None)
+        if session is not None:
+            session.closed = True
         if self.arbiter.disconnect(client.client_id):
             for session in self.sessions():
                 session.notify("Control", f"client {client.client_id} left: nobody holds "

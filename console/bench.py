@@ -5,7 +5,7 @@ A real server (synthetic operator over zenoh on loopback, real-time loop, API, c
 Chromium, then as long again with the 3D view paused (the browser still connected). Per phase:
 real-time factor (simulated over wall time), missed deadlines, stalls, safe holds, tick interval
 percentiles, the server process's CPU use, and, with the browser, the console's render rate and
-cost and the browser's CPU use.
+cost and the browser's CPU use (Chromium and its Playwright driver: this run's processes only).
 """
 
 from __future__ import annotations
@@ -42,16 +42,23 @@ def _cpu_s(pids: list[int]) -> float:
     return total
 
 
-def _chromium_pids() -> list[int]:
-    pids = []
+def _descendants(root: int) -> list[int]:
+    """Processes started (directly or not) by `root`: this run's browser, not someone else's."""
+    parents = {}
     for entry in Path("/proc").iterdir():
         if entry.name.isdigit():
             try:
-                if b"chromium" in (entry / "cmdline").read_bytes().split(b"\0")[0]:
-                    pids.append(int(entry.name))
-            except OSError:
+                stat = (entry / "stat").read_text().rsplit(")", 1)[1].split()
+                parents[int(entry.name)] = int(stat[1])
+            except (OSError, IndexError, ValueError):
                 pass
-    return pids
+    found, frontier = [], [root]
+    while frontier:
+        parent = frontier.pop()
+        children = [pid for pid, ppid in parents.items() if ppid == parent]
+        found += children
+        frontier += children
+    return found
 
 
 class _TickClock:
@@ -152,11 +159,11 @@ def run_console_benchmark(duration_s: float = 30.0, timestep: float = 0.001,
                 wait_for_console(page)
                 result["console_load_s"] = round(time.monotonic() - started, 1)
                 time.sleep(settle_s)
-                pids = _chromium_pids()
+                pids = _descendants(os.getpid())
                 result["one_browser"] = _phase(server, clock, duration_s, "one browser",
                                                extra_pids=pids)
-                # Diagnosis: the same browser with the 3D view frozen separates the console's
-                # own cost (render thread, messages) from the browser's (software WebGL).
+                # Diagnosis: the same browser with the 3D view paused (no scene updates, no
+                # redraws) separates the cost of drawing the robot from that of a connected page.
                 server.console.cfg.render_hz = 0.0
                 result["one_browser_view_paused"] = _phase(server, clock, duration_s,
                                                            "view paused", extra_pids=pids)

@@ -4,7 +4,8 @@ Several browsers may watch; one at a time holds control, and only its commands r
 The first browser to connect while nobody holds control gets it (a lone operator never has to
 ask); anyone may take it over with "Take control", and the previous holder is told. When the
 holder leaves, nobody holds control until someone takes it: control never moves to a watcher
-who did not ask for it.
+who did not ask for it. A server exposed beyond loopback grants nothing by itself: taking
+control then needs the server's token (checked by the console before `take`).
 """
 
 from __future__ import annotations
@@ -15,9 +16,14 @@ from console.errors import NotInControl
 
 
 class ControlArbiter:
-    """Thread-safe record of the connected clients and the one in control (viser client ids)."""
+    """Thread-safe record of the connected clients and the one in control (viser client ids).
 
-    def __init__(self) -> None:
+    Args:
+        auto_grant: Give control to a browser that connects while nobody holds it.
+    """
+
+    def __init__(self, auto_grant: bool = True) -> None:
+        self.auto_grant = auto_grant
         self._lock = threading.Lock()
         self._clients: list[int] = []
         self._holder: int | None = None
@@ -36,7 +42,7 @@ class ControlArbiter:
         with self._lock:
             if client_id not in self._clients:
                 self._clients.append(client_id)
-            if self._holder is None:
+            if self._holder is None and self.auto_grant:
                 self._holder = client_id
                 return True
             return False

@@ -55,10 +55,13 @@ class ClientSession:
         self.panels: list[Panel] = []
         self._shown: dict[tuple[int, str], Any] = {}
         self._lock = threading.Lock()
+        self.closed = False  # the browser left: late answers are dropped
 
     # ------------------------------------------------------------------ display helpers
     def put(self, handle, attr: str, value) -> None:
         """Set `handle.attr` only when it differs from what was last set (saves messages)."""
+        if self.closed:
+            return
         key = (id(handle), attr)
         with self._lock:
             if key in self._shown and self._shown[key] == value:
@@ -72,6 +75,8 @@ class ClientSession:
             self._shown.pop((id(handle), attr), None)
 
     def notify(self, title: str, body: str, *, error: bool = False) -> None:
+        if self.closed:
+            return
         try:
             self.client.add_notification(title, body, auto_close_seconds=8.0 if error else 4.0,
                                          color="red" if error else "green")

@@ -108,7 +108,8 @@ class TeleopServer:
 
             # Before the loop runs: building the 3D scene takes seconds of CPU that would
             # otherwise starve the stream and trip the safe hold right after calibration.
-            self.console = ConsoleServer(self.loop, host=cfg.host, port=cfg.console_port)
+            self.console = ConsoleServer(self.loop, host=cfg.host, port=cfg.console_port,
+                                         token=self.token)
             self.console.start()
         if self.publisher is not None:
             self.publisher.start()

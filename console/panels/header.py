@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import hmac
+
 import viser
 
 from console.format import status_line
@@ -14,6 +16,10 @@ class HeaderPanel(Panel):
         gui = self.gui
         self.state = gui.add_markdown("connecting…")
         self.control = gui.add_markdown("control: …")
+        self.token = None
+        if session.console.token is not None:
+            self.token = gui.add_text("Token", "", hint="the token the server printed at start: "
+                                      "an exposed server gives control only with it")
         self.take = gui.add_button("Take control", icon=viser.Icon.HAND_STOP,
                                    hint="Only the browser in control may send commands; taking "
                                         "it over tells the previous holder.")
@@ -21,6 +27,11 @@ class HeaderPanel(Panel):
 
     def _take(self, event) -> None:
         console = self.session.console
+        if console.token is not None and not hmac.compare_digest(
+                self.token.value.strip().encode(), console.token.encode()):
+            self.session.notify("Control", "wrong or missing token: type the token the server "
+                                           "printed at start", error=True)
+            return
         previous = console.arbiter.take(self.session.client_id)
         if previous is not None and previous != self.session.client_id:
             console.tell(previous, "Control taken",

@@ -122,6 +122,10 @@ def test_operator_calibrates_tunes_and_is_refused_out_of_range(served):
         watcher.close()
         assert api.get("/api/tuning").json() == tuning
 
+        # A change made elsewhere (the API) shows in the panel.
+        api.post("/api/tuning", json={"eta_arms": 0.9}).raise_for_status()
+        expect(page.get_by_label("η arms")).to_have_value("0.9")
+
         # Let the operator move (and leave a safe hold, if the loaded machine caused one).
         page.get_by_role("tab", name="Source").click()
         page.get_by_label("Synthetic motion").click()
@@ -135,7 +139,10 @@ def test_operator_calibrates_tunes_and_is_refused_out_of_range(served):
         page.get_by_role("tab", name="Latency").click()
         frames = server.console.scene.frames
         server.console.cfg.render_hz = 30.0
-        time.sleep(8.0)  # a few plot refreshes and the arm moving
+        deadline = time.monotonic() + 30.0  # the latency estimates need a few periods of motion
+        while _status(api)["latency"].get("e2e_ms") is None and time.monotonic() < deadline:
+            time.sleep(1.0)
+        time.sleep(4.0)  # a few plot refreshes
         assert server.console.scene.frames > frames  # the 3D view follows the snapshots
         dismiss_notifications(page)
         SCREENSHOT.parent.mkdir(parents=True, exist_ok=True)

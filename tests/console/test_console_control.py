@@ -66,3 +66,11 @@ def test_everyone_sees_who_holds_control_and_only_the_holder_reads_you():
     assert arbiter.describe(7) == "control: client 3 · 2 watching"
     arbiter.disconnect(3)
     assert arbiter.describe(7).startswith("control: nobody")
+
+
+def test_an_exposed_server_grants_control_to_nobody_by_itself():
+    arbiter = ControlArbiter(auto_grant=False)
+    assert arbiter.connect(1) is False
+    assert arbiter.holder is None
+    assert arbiter.take(1) is None  # the console checks the token before this
+    arbiter.check(1)
