@@ -32,8 +32,11 @@ $(VENV)/.installed-test: $(VENV)/.installed
 install: $(VENV)/.installed
 install-test: $(VENV)/.installed-test
 
+# The server with the web console and the synthetic operator; `extremcontrol stand` still runs
+# the headless standing job.
 run: install
-	$(BIN)/extremcontrol stand $(RUN_ARGS)
+	@echo "Starting the ExtremControl server: open http://127.0.0.1:8080 (the console; Ctrl-C stops)"
+	$(BIN)/extremcontrol serve $(RUN_ARGS)
 
 test: install-test
 	$(BIN)/python -m pytest $(PYTEST_ARGS)
