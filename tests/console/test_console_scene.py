@@ -108,3 +108,23 @@ def test_drawn_figure_when_nothing_renders(loop):
     assert image.shape == (SIZE[1], SIZE[0], 3)
     # Dark bones on a white figure: both present.
     assert (image < 100).any() and (image > 200).any()
+
+
+def test_the_console_redraws_a_simulation_the_loop_rebuilt():
+    from console.app import ConsoleServer
+    from server import commands as cmd
+
+    loop = TeleopLoop(LoopCfg(realtime=False), FrameStore(),
+                      stream=SyntheticStream(SyntheticOperator()))
+    console = ConsoleServer(loop, port=free_port()).start()
+    try:
+        first = console.scene
+        assert first.source_model is loop.sim.model
+        future = loop.submit(cmd.SetPolicy("ik"))  # a new policy rebuilds the simulation
+        loop.tick()
+        assert future.result(timeout=1.0)["policy"] == "ik"
+        console._render(loop.snapshot)
+        assert console.scene is not first and console.scene.source_model is loop.sim.model
+        assert console.scene.frames == 1 and console.render_ms
+    finally:
+        console.stop()
