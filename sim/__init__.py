@@ -38,6 +38,7 @@ from sim.model import BASE_MODES, G1ModelCfg, build_g1_model, build_g1_spec, loa
 from sim.oscillation import DampedMode, dominant_mode
 from sim.pd_rollout import PDRollout, g1_pd_model, pd_servo_spec
 from sim.plots import plot_calibration, plot_delay
+from sim.render import render_keyframe
 from sim.simulation import G1Sim
 
 __all__ = [
@@ -81,6 +82,7 @@ __all__ = [
     "pd_servo_spec",
     "plot_calibration",
     "plot_delay",
+    "render_keyframe",
     "robot_calibration_pose",
     "run_delay_experiment",
     "save_gains",
