@@ -38,6 +38,27 @@ def _calibration(loop) -> dict | None:
     return None if calibration is None else calibration.to_dict()
 
 
+def _export_in_background(root) -> dict:
+    """Export every finished episode to `root/datasets/lerobot-<time>` off the loop thread."""
+    import threading
+    import time
+    from pathlib import Path
+
+    from recordings.export_lerobot import ExportCfg, export_lerobot
+
+    out = Path(root) / "datasets" / time.strftime("lerobot-%Y%m%d-%H%M%S")
+    result: dict = {"exporting": str(out)}
+
+    def run() -> None:
+        try:
+            result.update(export_lerobot(ExportCfg(out=out, root=Path(root)), progress=False))
+        except Exception as exc:  # noqa: BLE001 - reported in the status, never raised
+            result["error"] = f"{type(exc).__name__}: {exc}"
+
+    threading.Thread(target=run, name="export", daemon=True).start()
+    return {"exporting": str(out)}
+
+
 def attach(loop, recorder) -> Callable[[], None]:
     """Connect `recorder` to `loop`; returns a function that disconnects it."""
     seen = {"calibration": getattr(loop, "calibration", None)}
@@ -59,10 +80,12 @@ def attach(loop, recorder) -> Callable[[], None]:
                 return recorder.stop(wait=False)
             if command.action == "discard":
                 return recorder.discard(wait=False)
+            if command.action == "export":
+                return _export_in_background(recorder.root)
         except RecordingError as exc:
             raise CommandRejected(str(exc)) from None
         raise CommandRejected(f"unknown recording action {command.action!r} "
-                              "(choose start, stop or discard)")
+                              "(choose start, stop, discard or export)")
 
     loop.listeners.append(on_tick)
     store = getattr(loop, "store", None)

@@ -127,6 +127,10 @@ class TeleopLoop(LoopCommands, LoopStatus):
         # Handlers that other parts (the recorder) register for their command types; they run in
         # the loop thread like every command.
         self.command_handlers: dict[type, Callable[[cmd.Command], dict]] = {}
+        # Set by the runtime: replay file path -> the source id its stream publishes as.
+        self.source_handler: Callable[[str], str] | None = None
+        self.replay_supported = False
+        self.recordings = None
         # Extra status entries (e.g. "recording"), each computed when status is built.
         self.status_extras: dict[str, Callable[[], object]] = {}
         self.source = cfg.source

@@ -60,6 +60,17 @@ class LoopCommands:
             calibration = self._store().load(command.name)
             self._set_calibration(calibration, command.name)
             return calibration_summary(calibration)
+        if isinstance(command, cmd.SetSource) and command.source.startswith("replay:"):
+            if self.source_handler is None:
+                raise CommandRejected("this server cannot replay files")
+            try:
+                source = self.source_handler(command.source.removeprefix("replay:"))
+            except (OSError, ValueError, ServerError) as exc:
+                raise CommandRejected(f"cannot replay {command.source}: {exc}") from None
+            self.source = source
+            self._last_seq = None
+            self._first_capture_ns = None
+            return {"source": self.source}
         if isinstance(command, cmd.SetSource):
             if command.source not in self.known_sources():
                 known = ", ".join(self.known_sources()) or "none seen yet"

@@ -89,6 +89,7 @@ class TeleopServer:
         self.console = None
         self.state_publisher: StatePublisher | None = None
         self.recorder: Recorder | None = None
+        self.replay_publisher: ZenohPublisherThread | None = None
 
     # ------------------------------------------------------------------ lifecycle
     def start(self) -> TeleopServer:
@@ -105,7 +106,12 @@ class TeleopServer:
         if recovered:
             print(f"recovered interrupted episode(s): {', '.join(recovered)}", file=sys.stderr)
         attach(self.loop, self.recorder)
+        self.loop.recordings = self.recorder
         self.loop.status_extras["recording"] = self.recorder.status
+        self.loop.status_extras["motion"] = lambda: (
+            self.operator.motion.motion if getattr(self, "operator", None) else None)
+        self.loop.source_handler = self.start_replay
+        self.loop.replay_supported = True
         if cfg.calibration_file:
             self.loop.load_calibration_file(cfg.calibration_file)
         # Ingestion opens once the loop exists, so the loop sees a stream from its first frame.
@@ -151,6 +157,16 @@ class TeleopServer:
                                        blend_s=1.0))
         return {"motion": motion}
 
+    def start_replay(self, path: str) -> str:
+        """Publish a replay file over zenoh like a streamer; returns its source id."""
+        stream = ReplayStream(path)
+        if self.replay_publisher is not None:
+            self.replay_publisher.stop()
+        self.replay_publisher = ZenohPublisherThread(stream, ZenohCfg(
+            mode=self.cfg.zenoh.mode, listen=[], connect=list(self.cfg.zenoh.listen)))
+        self.replay_publisher.start()
+        return stream.source
+
     def _spawn(self, name: str, target) -> None:
         thread = threading.Thread(target=target, name=name, daemon=True)
         thread.start()
@@ -175,8 +191,9 @@ class TeleopServer:
             self.console.stop()
         if self._api_server is not None:
             self._api_server.should_exit = True
-        if self.publisher is not None:
-            self.publisher.stop()
+        for publisher in (self.publisher, self.replay_publisher):
+            if publisher is not None:
+                publisher.stop()
         for thread in self._threads:
             thread.join(timeout=5.0)
         if self.recorder is not None:

@@ -17,7 +17,7 @@ from console.panels.recording import episodes_markdown
 from console.panels.tuning import in_force, indirect_label, staged_changes
 from controller.calibration import calibrate
 from server.health import StreamHealth
-from server.loop import calibration_summary
+from server.loop_status import calibration_summary
 from server.synthetic import HumanBody, SyntheticOperator
 from server.tuning import Tuning, updated
 
