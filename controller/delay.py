@@ -107,7 +107,9 @@ def estimate_delay(reference, response, dt: float, max_lag_s: float | None = Non
         )
     before, peak, after = r[i - 1], r[i], r[i + 1]
     curvature = before - 2.0 * peak + after
-    shift = 0.5 * (before - after) / curvature if curvature < 0.0 else 0.0
+    # A neighbour without a correlation (a flat overlap) leaves the integer peak as it is.
+    finite = np.isfinite(before) and np.isfinite(after)
+    shift = 0.5 * (before - after) / curvature if finite and curvature < 0.0 else 0.0
     return float((lags[i] + shift) * dt)
 
 

@@ -109,3 +109,4 @@ def test_whole_periods():
     assert whole_periods(1000, 0.01, 2 * np.pi, settle_s=0.25) == slice(25, 925)
     with pytest.raises(DelayEstimationError, match="only 9 whole periods"):
         whole_periods(1000, 0.01, 2 * np.pi, settle_s=0.25, min_periods=10)
+
