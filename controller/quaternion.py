@@ -51,6 +51,26 @@ def _as_vec(v) -> np.ndarray:
     return v
 
 
+def _hamilton(a, b) -> list:
+    """The Hamilton product written out once; every tensor below is derived from it."""
+    aw, ax, ay, az = a
+    bw, bx, by, bz = b
+    return [
+        aw * bw - ax * bx - ay * by - az * bz,
+        aw * bx + ax * bw + ay * bz - az * by,
+        aw * by - ax * bz + ay * bw + az * bx,
+        aw * bz + ax * by - ay * bx + az * bw,
+    ]
+
+
+_BASIS = np.eye(4)
+# _MUL[i, j] = e_i * e_j, so a * b = sum_ij a_i b_j _MUL[i, j]: one einsum instead of a dozen
+# small array operations (which dominate the cost for the few quaternions of one frame).
+_MUL = np.array([[_hamilton(_BASIS[i], _BASIS[j]) for j in range(4)] for i in range(4)])
+_LEFT = np.einsum("ijk->ikj", _MUL)   # L(q)[k, j] = sum_i q_i _MUL[i, j, k]
+_RIGHT = np.einsum("ijk->jki", _MUL)  # R(q)[k, i] = sum_j q_j _MUL[i, j, k]
+
+
 def quat_mul(a, b) -> np.ndarray:
     """Hamilton product ``a * b``.
 
@@ -61,31 +81,17 @@ def quat_mul(a, b) -> np.ndarray:
     Returns:
         The products, shape (..., 4).
     """
-    aw, ax, ay, az = np.moveaxis(_as_quat(a), -1, 0)
-    bw, bx, by, bz = np.moveaxis(_as_quat(b), -1, 0)
-    return np.stack(
-        [
-            aw * bw - ax * bx - ay * by - az * bz,
-            aw * bx + ax * bw + ay * bz - az * by,
-            aw * by - ax * bz + ay * bw + az * bx,
-            aw * bz + ax * by - ay * bx + az * bw,
-        ],
-        axis=-1,
-    )
+    return np.einsum("...i,...j,ijk->...k", _as_quat(a), _as_quat(b), _MUL)
 
 
 def quat_left_matrix(q) -> np.ndarray:
     """Matrix ``L(q)`` with ``quat_mul(q, p) == L(q) @ p``, shape (..., 4, 4)."""
-    w, x, y, z = np.moveaxis(_as_quat(q), -1, 0)
-    rows = [[w, -x, -y, -z], [x, w, -z, y], [y, z, w, -x], [z, -y, x, w]]
-    return np.stack([np.stack(r, axis=-1) for r in rows], axis=-2)
+    return np.einsum("...i,ikj->...kj", _as_quat(q), _LEFT)
 
 
 def quat_right_matrix(q) -> np.ndarray:
     """Matrix ``R(q)`` with ``quat_mul(p, q) == R(q) @ p``, shape (..., 4, 4)."""
-    w, x, y, z = np.moveaxis(_as_quat(q), -1, 0)
-    rows = [[w, -x, -y, -z], [x, w, z, -y], [y, -z, w, x], [z, y, -x, w]]
-    return np.stack([np.stack(r, axis=-1) for r in rows], axis=-2)
+    return np.einsum("...j,jki->...ki", _as_quat(q), _RIGHT)
 
 
 def quat_conjugate(q) -> np.ndarray:
@@ -131,6 +137,22 @@ def quat_apply(q, v) -> np.ndarray:
     return v + q[..., :1] * t + np.cross(u, t)
 
 
+def _unnormalised_matrix(w, x, y, z) -> np.ndarray:
+    """|q|^2 R(q): the rotation matrix of q times its squared norm, a quadratic form in q."""
+    return np.array([
+        [w * w + x * x - y * y - z * z, 2 * (x * y - w * z), 2 * (x * z + w * y)],
+        [2 * (x * y + w * z), w * w - x * x + y * y - z * z, 2 * (y * z - w * x)],
+        [2 * (x * z - w * y), 2 * (y * z + w * x), w * w - x * x - y * y + z * z],
+    ])
+
+
+# Polarisation of the quadratic form: |q|^2 R(q) = sum_ij q_i q_j _ROT[i, j].
+_ROT = np.array([[(_unnormalised_matrix(*(_BASIS[i] + _BASIS[j]))
+                   - _unnormalised_matrix(*_BASIS[i]) - _unnormalised_matrix(*_BASIS[j])) / 2
+                  if i != j else _unnormalised_matrix(*_BASIS[i]) for j in range(4)]
+                 for i in range(4)])
+
+
 def quat_to_matrix(q) -> np.ndarray:
     """Rotation matrices of quaternions, shape (..., 3, 3).
 
@@ -138,17 +160,8 @@ def quat_to_matrix(q) -> np.ndarray:
     slightly denormalised input does not shear vectors.
     """
     q = _as_quat(q)
-    w, x, y, z = np.moveaxis(q, -1, 0)
-    s = 2.0 / np.sum(q * q, axis=-1)
-    wx, wy, wz = s * w * x, s * w * y, s * w * z
-    xx, xy, xz = s * x * x, s * x * y, s * x * z
-    yy, yz, zz = s * y * y, s * y * z, s * z * z
-    rows = [
-        [1.0 - (yy + zz), xy - wz, xz + wy],
-        [xy + wz, 1.0 - (xx + zz), yz - wx],
-        [xz - wy, yz + wx, 1.0 - (xx + yy)],
-    ]
-    return np.stack([np.stack(r, axis=-1) for r in rows], axis=-2)
+    return (np.einsum("...i,...j,ijkl->...kl", q, q, _ROT)
+            / np.einsum("...i,...i->...", q, q)[..., None, None])
 
 
 def matrix_to_quat(m) -> np.ndarray:

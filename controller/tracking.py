@@ -18,7 +18,12 @@ import numpy as np
 
 from controller.errors import ParameterError, ShapeError
 from controller.links import LINK_NAMES, NUM_LINKS, PELVIS
-from controller.quaternion import quat_angle_between, quat_apply, quat_conjugate, quat_mul
+from controller.quaternion import (
+    quat_angle_between,
+    quat_conjugate,
+    quat_left_matrix,
+    quat_to_matrix,
+)
 
 __all__ = ["TrackingErrors", "link_errors", "tracking_errors"]
 
@@ -42,9 +47,16 @@ class TrackingErrors:
 
 
 def _local(positions: np.ndarray, quats: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    pelvis_inv = quat_conjugate(quats[..., PELVIS : PELVIS + 1, :])
+    """Links in their own pelvis frame: R^T (p - p_pelvis) and q_pelvis^-1 * q.
+
+    One rotation matrix and one left-multiplication matrix per frame, so a single frame (the
+    loop computes this every tick) costs a few array operations instead of a dozen.
+    """
+    pelvis = quats[..., PELVIS, :]
     rel = positions - positions[..., PELVIS : PELVIS + 1, :]
-    return quat_apply(pelvis_inv, rel), quat_mul(pelvis_inv, quats)
+    local_p = rel @ quat_to_matrix(pelvis)
+    local_q = quats @ np.swapaxes(quat_left_matrix(quat_conjugate(pelvis)), -1, -2)
+    return local_p, local_q
 
 
 def link_errors(robot_positions, robot_quats, target_positions, target_quats):

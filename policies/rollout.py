@@ -77,16 +77,16 @@ class RolloutResult:
 def foot_contact_forces(sim: G1Sim) -> np.ndarray:
     """(2,) normal contact force between the floor and the left / right foot [N]."""
     model, data = sim.model, sim.data
-    feet = sim.tracked_body_ids[4:6]
     out = np.zeros(2)
+    if data.ncon == 0:
+        return out
+    bodies = model.geom_bodyid[data.contact.geom[: data.ncon]]  # (ncon, 2)
+    on_floor = (bodies == 0).any(axis=1)  # body 0 is the world (the floor)
     wrench = np.zeros(6)
-    for i in range(data.ncon):
-        contact = data.contact[i]
-        bodies = model.geom_bodyid[[contact.geom1, contact.geom2]]
-        for k, foot in enumerate(feet):
-            if foot in bodies and 0 in bodies:  # body 0 is the world (the floor)
-                mujoco.mj_contactForce(model, data, i, wrench)
-                out[k] += wrench[0]
+    for k, foot in enumerate(sim.tracked_body_ids[4:6]):
+        for i in np.flatnonzero(on_floor & (bodies == foot).any(axis=1)):
+            mujoco.mj_contactForce(model, data, int(i), wrench)
+            out[k] += wrench[0]
     return out
 
 
