@@ -14,7 +14,6 @@ Three parts, numbers as JSON:
 
 from __future__ import annotations
 
-import json
 import os
 import shutil
 import sys
@@ -172,14 +171,3 @@ def run_recording_benchmark(ticks: int = 30_000, paced_s: float = 20.0,
     return {"fast": fast, "export": {"frames": export["frames"], "seconds": export_s,
                                      "video": False},
             "paced": paced, "machine": {"cpus": os.cpu_count(), "python": sys.version.split()[0]}}
-
-
-def write_json(result: dict, path: str) -> None:
-    text = json.dumps(result, indent=2) + "\n"
-    if path == "-":
-        sys.stdout.write(text)
-        return
-    tmp = f"{path}.tmp"
-    with open(tmp, "w") as f:
-        f.write(text)
-    os.replace(tmp, path)

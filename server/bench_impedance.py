@@ -26,13 +26,6 @@ def calibration_summary(results) -> dict[str, object]:
     return {"calibrations": out}
 
 
-def write_json(result: dict[str, object], path: str) -> None:
-    """Write to `path`, or stdout for '-'; a file is replaced atomically."""
-    from server.bench_mapping import write_json as write
-
-    write(result, path)
-
-
 def _timed(fn):
     wall, cpu = time.perf_counter(), time.process_time()
     value = fn()

@@ -7,7 +7,6 @@ iterations per frame (with joint limits).
 
 from __future__ import annotations
 
-import json
 import os
 import platform
 import sys
@@ -95,15 +94,3 @@ def run_mapping_benchmark(frames: int = 2000, motion: str = "reach",
         "speedup": ik_med / map_med,
         "machine": machine_info(),
     }
-
-
-def write_json(result: dict[str, object], path: str) -> None:
-    """Write to `path`, or stdout for '-'; a file is replaced atomically."""
-    text = json.dumps(result, indent=2) + "\n"
-    if path == "-":
-        sys.stdout.write(text)
-        return
-    tmp = f"{path}.tmp"
-    with open(tmp, "w") as f:
-        f.write(text)
-    os.replace(tmp, path)

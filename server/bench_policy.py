@@ -9,7 +9,6 @@ locomotion nets (ONNX) as `policies.locomotion` runs them. Each case: warm-up ca
 
 from __future__ import annotations
 
-import json
 import sys
 import tempfile
 import time
@@ -118,14 +117,3 @@ def run_policy_benchmark(calls: int = 2000, progress: bool = True) -> dict[str, 
         "mlp_best_p99_us": best,
         "meets_target": bool(best <= TARGET_P99_US),
     }
-
-
-def write_json(result: dict, destination: str) -> None:
-    """Print to stdout ('-') or write a file atomically."""
-    text = json.dumps(result, indent=2)
-    if destination == "-":
-        print(text)
-        return
-    tmp = Path(destination + ".tmp")
-    tmp.write_text(text + "\n")
-    tmp.replace(destination)

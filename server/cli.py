@@ -46,7 +46,8 @@ def _add_bench(commands: argparse._SubParsersAction) -> None:
     m.add_argument("--frames", type=int, default=2000, help="frames to map (120 Hz motion)")
 
     def run(args: argparse.Namespace) -> int:
-        from server.bench_mapping import run_mapping_benchmark, write_json
+        from server.bench_mapping import run_mapping_benchmark
+        from server.jsonio import write_json
 
         write_json(run_mapping_benchmark(frames=args.frames), args.json)
         return 0
@@ -63,7 +64,8 @@ def _add_bench(commands: argparse._SubParsersAction) -> None:
     pol.add_argument("--calls", type=int, default=2000, help="timed calls per case")
 
     def run_policy(args: argparse.Namespace) -> int:
-        from server.bench_policy import run_policy_benchmark, write_json
+        from server.bench_policy import run_policy_benchmark
+        from server.jsonio import write_json
 
         write_json(run_policy_benchmark(calls=args.calls), args.json)
         return 0
@@ -80,7 +82,7 @@ def _add_bench(commands: argparse._SubParsersAction) -> None:
 
     def run_loco(args: argparse.Namespace) -> int:
         from server.bench_loco import run_loco_benchmark
-        from server.bench_policy import write_json
+        from server.jsonio import write_json
 
         write_json(run_loco_benchmark(args.motions, args.duration, args.timestep, args.model),
                    args.json)
@@ -97,8 +99,8 @@ def _add_bench_server(benches: argparse._SubParsersAction) -> None:
                    help="also run this many minutes in real time, sampling resident memory")
 
     def run(args: argparse.Namespace) -> int:
-        from server.bench_mapping import write_json
         from server.bench_server import run_server_benchmark
+        from server.jsonio import write_json
 
         write_json(run_server_benchmark(args.duration, args.memory_minutes), args.json)
         return 0
@@ -118,7 +120,7 @@ def _add_bench_ingest(benches: argparse._SubParsersAction) -> None:
 
     def run(args: argparse.Namespace) -> int:
         from server.bench_ingest import run_ingest_benchmark
-        from server.bench_mapping import write_json
+        from server.jsonio import write_json
 
         write_json(run_ingest_benchmark(frames=args.frames, latency_s=args.latency_s,
                                         cross_process=not args.no_cross_process), args.json)
@@ -136,7 +138,7 @@ def _add_bench_console(benches: argparse._SubParsersAction) -> None:
 
     def run(args: argparse.Namespace) -> int:
         from console.bench import run_console_benchmark
-        from server.bench_mapping import write_json
+        from server.jsonio import write_json
 
         write_json(run_console_benchmark(duration_s=args.duration, timestep=args.timestep),
                    args.json)

@@ -17,7 +17,8 @@ def add_bench_recording(benches: argparse._SubParsersAction) -> None:
                    help="seconds of the paced 50 Hz runs (with and without recording)")
 
     def run_recording(args: argparse.Namespace) -> int:
-        from recordings.bench import run_recording_benchmark, write_json
+        from recordings.bench import run_recording_benchmark
+        from server.jsonio import write_json
 
         write_json(run_recording_benchmark(ticks=args.ticks, paced_s=args.paced_s), args.json)
         return 0

@@ -44,7 +44,8 @@ def add_calibrate_impedance(commands: argparse._SubParsersAction) -> None:
                    help="also write a summary (per joint, timing) as JSON ('-' for stdout)")
 
     def run(args: argparse.Namespace) -> int:
-        from server.bench_impedance import calibration_summary, write_json
+        from server.bench_impedance import calibration_summary
+        from server.jsonio import write_json
         from sim.impedance import (
             ImpedanceCalibrationCfg,
             calibrate_impedance,
@@ -158,12 +159,8 @@ def _add_latency_sweep(experiments: argparse._SubParsersAction) -> None:
     p.add_argument("--etas", type=float, nargs="*", default=[0.0, 0.2, 0.4, 0.6, 0.8, 0.9])
 
     def run(args: argparse.Namespace) -> int:
-        from server.latency_sweep import (
-            LatencySweepCfg,
-            plot_latency_sweep,
-            run_latency_sweep,
-            write_json,
-        )
+        from server.jsonio import write_json
+        from server.latency_sweep import LatencySweepCfg, plot_latency_sweep, run_latency_sweep
 
         result = run_latency_sweep(LatencySweepCfg(
             etas=tuple(args.etas), omega_n=args.omega_n, duration_s=args.duration,
@@ -195,7 +192,8 @@ def add_bench_impedance(benches: argparse._SubParsersAction) -> None:
     p.add_argument("--skip-delay", action="store_true")
 
     def run(args: argparse.Namespace) -> int:
-        from server.bench_impedance import run_impedance_benchmark, write_json
+        from server.bench_impedance import run_impedance_benchmark
+        from server.jsonio import write_json
 
         write_json(run_impedance_benchmark(calibration=not args.skip_calibration,
                                            delay=not args.skip_delay), args.json)

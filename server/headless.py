@@ -8,8 +8,6 @@ publishing over zenoh like an external streamer.
 
 from __future__ import annotations
 
-import json
-import os
 import resource
 import sys
 import time
@@ -210,15 +208,3 @@ def build_report(loop: TeleopLoop, cfg: HeadlessCfg, wall_s: float, store: Frame
         "pelvis_height_min_m": loop.pelvis_height_min_m,
         "max_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
     }
-
-
-def write_report(report: dict, path: str) -> None:
-    """To `path` atomically, or stdout for '-'."""
-    text = json.dumps(report, indent=2, default=float) + "\n"
-    if path == "-":
-        sys.stdout.write(text)
-        return
-    tmp = f"{path}.tmp"
-    with open(tmp, "w") as f:
-        f.write(text)
-    os.replace(tmp, path)

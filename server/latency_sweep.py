@@ -9,7 +9,6 @@ is fitted across rows. The paper's robot, with a learned policy, gives a = 0.58,
 
 from __future__ import annotations
 
-import json
 import math
 import os
 import sys
@@ -125,15 +124,4 @@ def plot_latency_sweep(result: dict, path: str) -> None:
     tmp = f"{path}.tmp.png"
     fig.savefig(tmp, dpi=120)
     plt.close(fig)
-    os.replace(tmp, path)
-
-
-def write_json(result: dict, path: str) -> None:
-    text = json.dumps(result, indent=2) + "\n"
-    if path == "-":
-        sys.stdout.write(text)
-        return
-    tmp = f"{path}.tmp"
-    with open(tmp, "w") as f:
-        f.write(text)
     os.replace(tmp, path)

@@ -85,13 +85,14 @@ def run_serve(args: argparse.Namespace) -> int:
     if args.fast and not args.headless:
         raise ServerError("--fast runs on simulated time and needs --headless")
     if args.headless:
-        from server.headless import run_headless, write_report
+        from server.headless import run_headless
+        from server.jsonio import write_json
 
         cfg = HeadlessCfg(loop=loop, duration_s=args.duration, operator=operator, zenoh=zenoh)
         if args.calibration:
             cfg.calibration_file = args.calibration
         report = run_headless(cfg)
-        write_report(report, args.report or "-")
+        write_json(report, args.report or "-")
         return 0
     from server.runtime import ServeCfg, TeleopServer
 
