@@ -162,6 +162,16 @@ def run_console_benchmark(duration_s: float = 30.0, timestep: float = 0.001,
                 pids = _descendants(os.getpid())
                 result["one_browser"] = _phase(server, clock, duration_s, "one browser",
                                                extra_pids=pids)
+                # Diagnosis: the same browser at a lower CPU priority (nice 15), as if it ran on
+                # another machine or a GPU: what the loop does when the browser cannot take the
+                # cores from it.
+                for pid in pids:
+                    try:
+                        os.setpriority(os.PRIO_PROCESS, pid, 15)
+                    except OSError:
+                        pass
+                result["one_browser_niced"] = _phase(server, clock, duration_s,
+                                                     "one browser, niced", extra_pids=pids)
                 # Diagnosis: the same browser with the 3D view paused (no scene updates, no
                 # redraws) separates the cost of drawing the robot from that of a connected page.
                 server.console.cfg.render_hz = 0.0
