@@ -4,6 +4,12 @@ operator sources, the control API, the command line and headless runs.
 Re-exported here: the input side (wire format v1, ingestion, sources, replay files).
 """
 
+import os
+
+# Offscreen rendering (the console's calibration picture, video export) on a machine without a
+# display: EGL unless the user chose otherwise. MuJoCo reads this when it is first imported.
+os.environ.setdefault("MUJOCO_GL", "egl")
+
 from server.bases import BASIS_PRESETS, BasisError, basis_matrix
 from server.bodymap import (
     DEFAULT_OPTITRACK_MAP,

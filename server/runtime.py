@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import ipaddress
 import secrets
+import signal
 import sys
 import threading
 import time
@@ -222,11 +223,16 @@ class TeleopServer:
             lines.append(f"  token    {self.token}  (Authorization: Bearer <token>)")
         lines.append("Ctrl-C stops.")
         print("\n".join(lines), file=out, flush=True)
+        # SIGTERM (a service manager, `kill`) stops it as cleanly as Ctrl-C: an open episode is
+        # finished, sessions are closed.
+        previous = signal.signal(signal.SIGTERM, lambda *_: self._stop.set())
         try:
-            while not self._stop.is_set():
-                time.sleep(0.2)
+            while not self._stop.wait(0.2):
                 if not all(t.is_alive() for t in self._threads):
                     dead = [t.name for t in self._threads if not t.is_alive()]
                     raise ServerError(f"server thread(s) stopped: {', '.join(dead)}")
         except KeyboardInterrupt:
-            print("stopping", file=out)
+            pass
+        finally:
+            signal.signal(signal.SIGTERM, previous)
+            print("stopping", file=out, flush=True)

@@ -99,3 +99,29 @@ def test_sigkill_while_recording_loses_at_most_a_second_and_never_a_finished_epi
     assert interrupted["status"] == "interrupted"
     # Flushed at least every 0.5 s: at most about a second of 50 Hz ticks is lost.
     assert interrupted["ticks"] >= ticks_before_kill - 50, (interrupted, ticks_before_kill)
+
+
+@pytest.mark.slow
+def test_sigterm_stops_the_server_cleanly_and_finishes_the_open_episode(tmp_path):
+    data = tmp_path / "data"
+    port = free_port()
+    client = httpx.Client(base_url=f"http://127.0.0.1:{port}", timeout=10.0)
+    server = start_server(data, port)
+    try:
+        wait_calibrated(client, server)
+        episode = client.post("/api/recording/start", json={"task": "open"}).json()["episode"]
+        time.sleep(1.5)
+        server.send_signal(signal.SIGTERM)
+        assert server.wait(timeout=30) == 0, server.stderr.read()[-2000:]
+    finally:
+        if server.poll() is None:
+            server.kill()
+        client.close()
+    from recordings import Recorder
+
+    recorder = Recorder(data)  # no recovery needed: the episode was closed on the way out
+    try:
+        episodes = {e["id"]: e for e in recorder.list_episodes()}
+    finally:
+        recorder.close()
+    assert episodes[episode]["status"] == "finished" and episodes[episode]["ticks"] > 50
