@@ -38,8 +38,9 @@ def _calibration(loop) -> dict | None:
     return None if calibration is None else calibration.to_dict()
 
 
-def _export_in_background(root) -> dict:
-    """Export every finished episode to `root/datasets/lerobot-<time>` off the loop thread."""
+def _export_in_background(root, report: dict) -> dict:
+    """Export every finished episode to `root/datasets/lerobot-<time>` off the loop thread;
+    `report["last"]` follows it (exporting, then the summary or the error) for the status."""
     import threading
     import time
     from pathlib import Path
@@ -47,13 +48,15 @@ def _export_in_background(root) -> dict:
     from recordings.export_lerobot import ExportCfg, export_lerobot
 
     out = Path(root) / "datasets" / time.strftime("lerobot-%Y%m%d-%H%M%S")
-    result: dict = {"exporting": str(out)}
+    result: dict = {"out": str(out), "state": "exporting"}
+    report["last"] = result
 
     def run() -> None:
         try:
             result.update(export_lerobot(ExportCfg(out=out, root=Path(root)), progress=False))
+            result["state"] = "done"
         except Exception as exc:  # noqa: BLE001 - reported in the status, never raised
-            result["error"] = f"{type(exc).__name__}: {exc}"
+            result.update(state="failed", error=f"{type(exc).__name__}: {exc}")
 
     threading.Thread(target=run, name="export", daemon=True).start()
     return {"exporting": str(out)}
@@ -62,6 +65,9 @@ def _export_in_background(root) -> dict:
 def attach(loop, recorder) -> Callable[[], None]:
     """Connect `recorder` to `loop`; returns a function that disconnects it."""
     seen = {"calibration": getattr(loop, "calibration", None)}
+    exports: dict = {"last": None}
+    if hasattr(loop, "status_extras"):
+        loop.status_extras["export"] = lambda: exports["last"]
 
     def on_tick(record) -> None:
         recorder.on_tick(record)
@@ -81,7 +87,7 @@ def attach(loop, recorder) -> Callable[[], None]:
             if command.action == "discard":
                 return recorder.discard(wait=False)
             if command.action == "export":
-                return _export_in_background(recorder.root)
+                return _export_in_background(recorder.root, exports)
         except RecordingError as exc:
             raise CommandRejected(str(exc)) from None
         raise CommandRejected(f"unknown recording action {command.action!r} "

@@ -190,7 +190,11 @@ class Recorder:
                                             fsync=self.cfg.fsync)
             except OSError as exc:
                 raise RecordingError(f"cannot create episode under {self.root}: {exc}") from None
-            self._put_control((START, files))
+            try:
+                self._put_control((START, files))
+            except RecordingError:
+                files.close()
+                raise
             self._active = _Active(episode_id, str(task), policy_hz, time.monotonic())
             return episode_id
 
@@ -206,9 +210,10 @@ class Recorder:
             A summary: episode, task, status, ticks, duration_s, dropped_ticks, bytes.
         """
         with self._lock:
-            active = self._take_active()
+            active = self._current()
             future: Future = Future()
-            self._put_control((STOP, (future, active)))
+            self._put_control((STOP, (future, active)))  # raises with the episode still open
+            self._active = None
         if not wait:
             return {"episode": active.id, "task": active.task, "status": "finalising",
                     "ticks": active.enqueued, "duration_s": active.enqueued / active.policy_hz,
@@ -218,26 +223,29 @@ class Recorder:
     def discard(self, wait: bool = True, timeout_s: float = 60.0) -> dict:
         """Throw the open episode away (its folder is deleted)."""
         with self._lock:
-            active = self._take_active()
+            active = self._current()
             future: Future = Future()
             self._put_control((DISCARD, (future, active)))
+            self._active = None
         if wait:
             future.result(timeout=timeout_s)
         return {"episode": active.id, "status": "discarded"}
 
-    def _take_active(self) -> _Active:
+    def _current(self) -> _Active:
         active = self._active
         if active is None:
             raise RecorderBusyError("no episode is recording")
-        self._active = None
         return active
 
     def _put_control(self, item) -> None:
+        # Control comes from the loop thread: wait briefly at most, never for seconds. A queue
+        # that stays full means the writer is stuck; the caller's episode stays as it was.
         try:
-            self._queue.put(item, timeout=10.0)
+            self._queue.put(item, timeout=0.1)
         except queue.Full:
-            raise RecordingError("the recorder's writer is stuck (disk?): "
-                                 f"{self._writer.error or 'queue full for 10 s'}") from None
+            reason = self._writer.error or "its queue is full"
+            raise RecordingError(f"the recorder's writer is stuck (disk?): {reason}; "
+                                 "try again") from None
 
     def _new_id(self) -> str:
         now = time.time()

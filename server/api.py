@@ -86,7 +86,9 @@ def create_app(loop, token: str | None = None, command_timeout_s: float = 5.0,
         if token is None:
             return
         header = request.headers.get("authorization", "")
-        if not hmac.compare_digest(header, f"Bearer {token}"):
+        expected = f"Bearer {token}"
+        if not hmac.compare_digest(header.encode("utf-8", "surrogateescape"),
+                                   expected.encode()):
             raise HTTPException(status_code=401, detail="missing or wrong bearer token")
 
     guard = [Depends(check_token)]
@@ -133,11 +135,7 @@ def create_app(loop, token: str | None = None, command_timeout_s: float = 5.0,
 
     @app.post("/api/calibrate", dependencies=guard)
     def calibrate_now(body: CalibrateRequest | None = None) -> dict:
-        operator = body.operator if body else None
-        result = run(cmd.Calibrate(operator=operator))
-        if operator:
-            result["saved"] = run(cmd.SaveCalibration(operator))["saved"]
-        return result
+        return run(cmd.Calibrate(operator=body.operator if body else None))
 
     @app.get("/api/calibrations", dependencies=guard)
     def calibrations() -> dict:

@@ -24,10 +24,14 @@ class CalibrationStore:
     def __init__(self, folder: str | os.PathLike):
         self.folder = Path(folder)
 
-    def _path(self, name: str) -> Path:
+    def check_name(self, name: str) -> None:
+        """Raise CommandRejected unless `name` can name a calibration file."""
         if not _NAME.match(name or ""):
             raise CommandRejected(f"calibration name {name!r} is not valid: use 1-64 letters, "
                                   "digits, '_', '-' or '.', starting with a letter or digit")
+
+    def _path(self, name: str) -> Path:
+        self.check_name(name)
         return self.folder / f"{name}.json"
 
     def names(self) -> list[str]:

@@ -18,7 +18,8 @@ class Command:
 
 @dataclass(frozen=True)
 class Calibrate(Command):
-    """Take the calibration from the active source's newest frame (the operator in the pose)."""
+    """Take the calibration from the active source's newest frame (the operator in the pose);
+    with `operator`, also save it under that name (the name is checked first)."""
 
     operator: str | None = None
 
@@ -102,10 +103,15 @@ class CommandQueue:
                 return items
 
 
+def claim(future: Future) -> bool:
+    """Mark a command as being applied; False if its sender gave up on it (cancelled), in which
+    case it must not be applied: the sender has already told the operator it was not."""
+    return future.set_running_or_notify_cancel()
+
+
 def resolve(future: Future, result: Any = None, error: BaseException | None = None) -> None:
-    """Complete a command's future (a cancelled one is left alone)."""
-    if future.set_running_or_notify_cancel():
-        if error is None:
-            future.set_result(result)
-        else:
-            future.set_exception(error)
+    """Complete a claimed command's future."""
+    if error is None:
+        future.set_result(result)
+    else:
+        future.set_exception(error)

@@ -150,37 +150,51 @@ class TeleopLoop(LoopCommands, LoopStatus):
         self.stalls = 0
         self.run_wall_s = 0.0
         self.run_sim_s = 0.0
+        self._status_dirty = True
+        self.policy_errors = 0
+        self.listener_errors = 0
+        self.last_policy_error = ""
+        self.last_listener_error = ""
         self._anchor_ns = time.monotonic_ns() if cfg.realtime else 0
         self._build(cfg.policy)
         self._snapshot = self._make_snapshot(None, None, None)
 
     # ------------------------------------------------------------------ construction
     def _build(self, policy_name: str) -> None:
-        """(Re)build the simulation and policy for `policy_name`; the robot starts standing."""
+        """(Re)build the simulation and policy for `policy_name`; the robot starts standing.
+
+        Everything new is built and checked first and only then swapped in, so a policy that
+        cannot run here (wrong rate, unusable checkpoint) changes nothing. Simulated time carries
+        on across a rebuild, so the clocks that depend on it (safe hold, latency) stay valid.
+        """
         base_mode = self.cfg.base_mode or policy_base_mode(policy_name)
-        self.sim = G1Sim(G1ModelCfg(base_mode=base_mode, timestep=self.cfg.timestep))
-        self.base_mode = base_mode
+        sim = G1Sim(G1ModelCfg(base_mode=base_mode, timestep=self.cfg.timestep))
+        policy: Policy = make_policy(policy_name, sim)
+        period = getattr(policy, "required_period_s", None)
+        if period is not None and abs(period - self.cfg.policy_period_s) > 1e-3 * period:
+            raise ServerError(f"policy {policy.name} runs at {1 / period:g} Hz, not "
+                              f"{self.cfg.policy_hz:g} Hz: pass --policy-hz {1 / period:g}")
+        inertia = (self._inertia if self._inertia is not None
+                   else calibrated_inertia(self.cfg.gains_file, sim.joint_names))
+        gains = JointGains(sim.joint_names, inertia)
+        gains.own(policy.gains, policy.gain_mask)
+        gains.feedforward_mask = getattr(policy, "feedforward_mask", None)
+        kp, kd, eta = gains.compute(self.tuning)
+        if hasattr(self, "sim"):
+            sim.data.time = self.sim.data.time
+
+        self.sim, self.base_mode, self.policy, self.gains = sim, base_mode, policy, gains
+        self._kp, self._kd, self._eta = kp, kd, eta
         self.robot_pose = robot_calibration_pose()
-        self.policy: Policy = make_policy(policy_name, self.sim)
-        self.default_pose = self.sim.pose_vector(g1.STANDING_POSE)
+        self.default_pose = sim.pose_vector(g1.STANDING_POSE)
         self._standing_links = standing_link_poses()
         self._last_targets = None
-        self._stand_pelvis = self.sim.pelvis_pose()
-        inertia = (self._inertia if self._inertia is not None
-                   else calibrated_inertia(self.cfg.gains_file, self.sim.joint_names))
-        self.gains = JointGains(self.sim.joint_names, inertia)
+        self._stand_pelvis = sim.pelvis_pose()
         self._coupling = np.zeros((29, 29))
-        self.gains.own(self.policy.gains, self.policy.gain_mask)
-        self.gains.feedforward_mask = getattr(self.policy, "feedforward_mask", None)
-        self._kp, self._kd, self._eta = self.gains.compute(self.tuning)
-        period = getattr(self.policy, "required_period_s", None)
-        if period is not None and abs(period - self.cfg.policy_period_s) > 1e-3 * period:
-            raise ServerError(f"policy {self.policy.name} runs at {1 / period:g} Hz, not "
-                              f"{self.cfg.policy_hz:g} Hz: pass --policy-hz {1 / period:g}")
         self._q_target = self.default_pose.copy()
         self._qd_target = np.zeros(29)
         self._gravity_mask = np.ones(29, bool)
-        arms = np.array([g1.joint_group(n) == "arms" for n in self.sim.joint_names])
+        arms = np.array([g1.joint_group(n) == "arms" for n in sim.joint_names])
         self.latency = LatencyTracker(arms, tick_hz=self.cfg.policy_hz)
         self._tracking_sum = np.zeros((3, 6))
         self._tracking_count = 0
@@ -293,21 +307,27 @@ class TeleopLoop(LoopCommands, LoopStatus):
             stage["mapping"] = self._timed("mapping", start)
             policy_targets = targets if teleoperating else policy_targets
             start = time.perf_counter_ns()
-            observation = self.policy.observe(PolicyInput(
-                state=robot, target_positions=policy_targets[0], target_quats=policy_targets[1],
-                policy_period_s=self.cfg.policy_period_s))
-            stage["observation"] = self._timed("observation", start)
+            try:
+                observation = self.policy.observe(PolicyInput(
+                    state=robot, target_positions=policy_targets[0],
+                    target_quats=policy_targets[1], policy_period_s=self.cfg.policy_period_s))
+                stage["observation"] = self._timed("observation", start)
+                start = time.perf_counter_ns()
+                output = self.policy.act(observation)
+                stage["policy"] = self._timed("policy", start)
+            except Exception as exc:  # noqa: BLE001 - a policy failure must not stop the robot
+                output = self._policy_failed(exc, robot)
             start = time.perf_counter_ns()
-            output = self.policy.act(observation)
-            stage["policy"] = self._timed("policy", start)
-            start = time.perf_counter_ns()
-            self._install(output.joint_targets, output.harness_target,
-                          output.gravity_compensation)
+            if output is not None:
+                self._install(output.joint_targets, output.harness_target,
+                              output.gravity_compensation)
+            else:  # keep the targets in force, without feedforward, for this tick
+                self._qd_target = np.zeros(29)
             first_torque = self._physics_step()
             stage["pd_apply"] = self._timed("pd_apply", start)
-            # Sample in hand to new targets applied, without the wait for the tick.
-            self.timing.add("sample_to_targets", round(1e6 * sum(
-                stage[s] for s in ("mapping", "observation", "policy", "pd_apply"))))
+            if output is not None:  # sample in hand to new targets, without waiting for the tick
+                self.timing.add("sample_to_targets", round(1e6 * sum(
+                    stage[s] for s in ("mapping", "observation", "policy", "pd_apply"))))
             steps_left = self.cfg.decimation - 1
         else:
             self._install_safe(state, t)
@@ -341,10 +361,25 @@ class TeleopLoop(LoopCommands, LoopStatus):
             pelvis_angular_velocity=robot.pelvis_angular_velocity, stage_ms=stage, errors=errors,
             safety=state, foot_forces=robot.foot_forces)
         for listener in self.listeners:
-            listener(record)
+            try:
+                listener(record)
+            except Exception as exc:  # noqa: BLE001 - a recorder or publisher must not stop us
+                self.listener_errors += 1
+                self.last_listener_error = f"{type(listener).__name__}: {exc}"
         if self.ticks % 100 == 0:
             self._refresh_estimates()
         self._snapshot = self._make_snapshot(frame, targets, torque)
+
+    def _policy_failed(self, exc: Exception, robot: RobotState) -> None:
+        """Count a policy that raised, keep the targets in force, and restart the policy from
+        the robot's state (an IK that diverged starts again from where the robot is)."""
+        self.policy_errors += 1
+        self.last_policy_error = f"{self.policy.name}: {type(exc).__name__}: {exc}"
+        try:
+            self.policy.reset(robot, self.default_pose)
+        except Exception:  # noqa: BLE001
+            pass
+        return None
 
     def _timed(self, stage: str, start_ns: int) -> float:
         elapsed = time.perf_counter_ns() - start_ns

@@ -7,6 +7,8 @@ nothing changed. No command may kill the loop.
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 from controller.calibration import MappingCalibration, calibrate
 from controller.errors import CalibrationError
 from controller.mapping import CartesianMapping
@@ -22,16 +24,31 @@ class LoopCommands:
     """Command handling of a TeleopLoop."""
 
     def _apply_commands(self) -> None:
+        answers = []
         for pending in self.commands.drain():
+            if not cmd.claim(pending.future):
+                continue  # the sender timed out and cancelled it: it must not take effect
             try:
-                result = self._apply(pending.command)
+                answers.append((pending.future, self._apply(pending.command), None))
             except (CommandRejected, CalibrationError) as exc:
-                cmd.resolve(pending.future, error=CommandRejected(str(exc)))
+                answers.append((pending.future, None, CommandRejected(str(exc))))
             except Exception as exc:  # noqa: BLE001 - no command may kill the loop
-                cmd.resolve(pending.future, error=CommandRejected(
-                    f"{type(pending.command).__name__} failed: {type(exc).__name__}: {exc}"))
-            else:
-                cmd.resolve(pending.future, result)
+                answers.append((pending.future, None, CommandRejected(
+                    f"{type(pending.command).__name__} failed: {type(exc).__name__}: {exc}")))
+        if not answers:
+            return
+        # Publish the new state before answering, so whoever reads the status right after the
+        # answer sees what the commands did.
+        self._status_dirty = True
+        previous, snapshot = self._snapshot, self._make_snapshot(None, None, None)
+        if previous.qpos.shape == snapshot.qpos.shape:  # same robot: keep what it was tracking
+            snapshot = replace(snapshot, target_positions=previous.target_positions,
+                               target_quats=previous.target_quats,
+                               operator_positions=previous.operator_positions,
+                               operator_quats=previous.operator_quats)
+        self._snapshot = snapshot
+        for future, result, error in answers:
+            cmd.resolve(future, result, error)
 
     def _apply(self, command: cmd.Command):
         handler = self.command_handlers.get(type(command))
@@ -47,9 +64,18 @@ class LoopCommands:
             if frame is None:
                 raise CommandRejected(f"no frames from source {self.source!r}: is the streamer "
                                       "running and mapped to all six links?")
+            age_s = (self.clock_ns() - frame.receive_ns) * 1e-9
+            if age_s > self.cfg.safety.stale_after_s:
+                raise CommandRejected(f"the newest frame from {self.source!r} is {age_s:.1f} s "
+                                      "old: calibrate on a live stream")
+            if command.operator and self.calibrations is not None:
+                self.calibrations.check_name(command.operator)  # refuse before changing anything
             calibration = calibrate(frame.positions, frame.quats, self.robot_pose)
             self._set_calibration(calibration, command.operator)
-            return calibration_summary(calibration)
+            summary = calibration_summary(calibration)
+            if command.operator and self.calibrations is not None:
+                summary["saved"] = str(self.calibrations.save(command.operator, calibration))
+            return summary
         if isinstance(command, cmd.SaveCalibration):
             if self.calibration is None:
                 raise CommandRejected("nothing to save: calibrate first")
@@ -115,7 +141,7 @@ class LoopCommands:
         self._mapping = CartesianMapping(calibration)
         self.calibrated_at_s = self.sim.time
         self.latency.clear()
-        self.safety.recalibrated()
+        # Teleoperation starts at the next tick that sees a fresh stream (SafetyMonitor.update).
 
     def load_calibration_file(self, path: str) -> None:
         """Use a saved calibration file instead of calibrating (e.g. `--calibration FILE`)."""

@@ -66,14 +66,20 @@ class LoopStatus:
             "timestep": self.cfg.timestep, "policy_hz": self.cfg.policy_hz,
             "latency": dict(self._latest_estimates), "tracking": self.tracking_means(True),
             "holds": self.safety.holds,
+            "policy_errors": self.policy_errors, "listener_errors": self.listener_errors,
+            "last_policy_error": self.last_policy_error,
+            "last_listener_error": self.last_listener_error,
             **{key: extra() for key, extra in self.status_extras.items()},
         }
 
     def _make_snapshot(self, frame, targets, torque) -> Snapshot:
         sim = self.sim
         positions, quats = sim.link_poses()
-        status = self.status() if self.ticks % 10 == 0 or self.ticks < 2 else {
-            **self._snapshot.status, "ticks": self.ticks}
+        # The full status every 10 ticks, and at once after a command, so that a client reading
+        # it right after a command's answer sees what the command did.
+        fresh = self.ticks % 10 == 0 or self.ticks < 2 or self._status_dirty
+        status = self.status() if fresh else {**self._snapshot.status, "ticks": self.ticks}
+        self._status_dirty = False
         return Snapshot(
             tick=self.ticks, time_s=sim.time, qpos=sim.data.qpos.copy(), q=sim.q, qd=sim.qd,
             q_target=self._q_target.copy(),

@@ -5,6 +5,7 @@ the console, the synthetic operator and the state publisher, started and stopped
 from __future__ import annotations
 
 import ipaddress
+import re
 import secrets
 import signal
 import sys
@@ -91,6 +92,7 @@ class TeleopServer:
         self.state_publisher: StatePublisher | None = None
         self.recorder: Recorder | None = None
         self.replay_publisher: ZenohPublisherThread | None = None
+        self.replay_error = ""
 
     # ------------------------------------------------------------------ lifecycle
     def start(self) -> TeleopServer:
@@ -113,6 +115,7 @@ class TeleopServer:
             self.operator.motion.motion if getattr(self, "operator", None) else None)
         self.loop.source_handler = self.start_replay
         self.loop.replay_supported = True
+        self.loop.status_extras["replay_error"] = lambda: self.replay_error
         if cfg.calibration_file:
             self.loop.load_calibration_file(cfg.calibration_file)
         # Ingestion opens once the loop exists, so the loop sees a stream from its first frame.
@@ -159,14 +162,31 @@ class TeleopServer:
         return {"motion": motion}
 
     def start_replay(self, path: str) -> str:
-        """Publish a replay file over zenoh like a streamer; returns its source id."""
-        stream = ReplayStream(path)
-        if self.replay_publisher is not None:
-            self.replay_publisher.stop()
-        self.replay_publisher = ZenohPublisherThread(stream, ZenohCfg(
-            mode=self.cfg.zenoh.mode, listen=[], connect=list(self.cfg.zenoh.listen)))
-        self.replay_publisher.start()
-        return stream.source
+        """Publish a replay file over zenoh like a streamer; returns the source id it will use.
+
+        Called by the loop (a SetSource("replay:FILE") command), so only the cheap checks run
+        here; reading the file and starting its publisher happen on a thread of their own.
+        """
+        from server.replay import read_replay_header
+
+        read_replay_header(path)  # ValueError / OSError: not a replay file
+        source = "replay_" + re.sub(r"[^A-Za-z0-9_.-]", "_", Path(path).stem)[:56]
+        self.replay_error = ""
+
+        def run() -> None:
+            try:
+                stream = ReplayStream(path, source=source)
+                publisher = ZenohPublisherThread(stream, ZenohCfg(
+                    mode=self.cfg.zenoh.mode, listen=[], connect=list(self.cfg.zenoh.listen)))
+                previous, self.replay_publisher = self.replay_publisher, publisher
+                if previous is not None:
+                    previous.stop()
+                publisher.start()
+            except Exception as exc:  # noqa: BLE001 - reported in the status
+                self.replay_error = f"{path}: {type(exc).__name__}: {exc}"
+
+        threading.Thread(target=run, name="replay-start", daemon=True).start()
+        return source
 
     def _spawn(self, name: str, target) -> None:
         thread = threading.Thread(target=target, name=name, daemon=True)

@@ -69,8 +69,3 @@ class SafetyMonitor:
         if not stream_fresh:
             raise CommandRejected("cannot resume: the operator stream is still stale")
         self.state, self.reason, self._stale_since = "running", "", None
-
-    def recalibrated(self) -> None:
-        """A new calibration from a live stream starts (or keeps) teleoperation."""
-        if self.state == "waiting":
-            self.state, self.reason = "running", ""

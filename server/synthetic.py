@@ -286,30 +286,31 @@ class SwitchableOperator:
 
     def __init__(self, operator: SyntheticOperator, blend_s: float = 1.0):
         self.body = operator.body
-        self._current, self._start_s = operator, 0.0
-        self._previous: tuple[SyntheticOperator, float] | None = None
-        self._switch_s = -np.inf
+        # (current operator, its start time, (previous operator, its start) or None, switch time)
+        self._state: tuple = (operator, 0.0, None, -np.inf)
         self.blend_s = blend_s
         self._last_t = 0.0
 
     @property
     def motion(self) -> MotionCfg:
-        return self._current.motion
+        return self._state[0].motion
 
     def switch(self, motion: MotionCfg, at_s: float | None = None) -> None:
         """Start `motion` at stream time `at_s` (default: the last time poses were asked for)."""
         at = self._last_t if at_s is None else at_s
-        self._previous = (self._current, self._start_s)
-        self._current = SyntheticOperator(self.body, motion)
-        self._start_s, self._switch_s = at, at
+        # One assignment, so a publisher thread asking for poses meanwhile sees the old motion or
+        # the new one, never a mix of the two.
+        self._state = (SyntheticOperator(self.body, motion), at, (self._state[0], self._state[1]),
+                       at)
 
     def tracker_poses(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        current, start_s, previous, switch_s = self._state
         self._last_t = max(self._last_t, t)
-        positions, quats = self._current.tracker_poses(max(t - self._start_s, 0.0))
-        w = (t - self._switch_s) / self.blend_s if self.blend_s > 0 else 1.0
-        if self._previous is None or w >= 1.0:
+        positions, quats = current.tracker_poses(max(t - start_s, 0.0))
+        w = (t - switch_s) / self.blend_s if self.blend_s > 0 else 1.0
+        if previous is None or w >= 1.0:
             return positions, quats
-        old, old_start = self._previous
+        old, old_start = previous
         old_positions, old_quats = old.tracker_poses(t - old_start)
         w = _smoothstep(w)
         # Normalised linear blend of quaternions on the same hemisphere (close to slerp here).

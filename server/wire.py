@@ -50,7 +50,10 @@ ROTATION_TOLERANCE = 1e-3
 SOURCE_PATTERN = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.\-]{0,63}")
 #: Causes `decode` can give; the body map adds unknown_body, duplicate_body and missing_body.
 WIRE_CAUSES: tuple[str, ...] = ("malformed", "unknown_version", "bad_basis", "non_finite",
-                                "non_unit_quaternion")
+                                "out_of_range", "non_unit_quaternion")
+#: No tracked body is this far from the capture origin [m]; beyond it a number is garbage (and
+#: would make the IK diverge), even though it is finite.
+MAX_POSITION_M = 1000.0
 
 _INT64 = 2**63
 _EYE = np.eye(3)
@@ -233,6 +236,10 @@ def _to_array(poses: list, shape: tuple[int, ...], source: str) -> np.ndarray:
         raise WireError("non_finite", "a number is out of float range", source) from None
     if not np.isfinite(a).all():
         raise WireError("non_finite", "a pose has a NaN or infinite number", source)
+    # Rotation parts are within [-1, 1], so any larger number is a position.
+    if np.abs(a).max() > MAX_POSITION_M:
+        raise WireError("out_of_range", f"a position is more than {MAX_POSITION_M:g} m from "
+                        "the origin: check the stream's units (metres)", source)
     return a
 
 

@@ -94,3 +94,26 @@ def test_synthetic_motion_can_be_switched_and_unknown_motions_are_refused(api):
     response = api.post("/api/motion", json={"motion": "moonwalk"})
     assert response.status_code == 422 and "unknown motion" in response.json()["detail"]
     assert api.post("/api/motion", json={"motion": "reciprocate"}).status_code == 200
+
+
+def test_a_replay_file_becomes_a_source(api, tmp_path):
+    from server.replay import ReplayWriter
+    from server.sources import SyntheticStream
+    from server.synthetic import SyntheticOperator
+
+    path = tmp_path / "take.jsonl"
+    stream = SyntheticStream(SyntheticOperator(), source="recorded")
+    with ReplayWriter(path) as writer:
+        for n in range(240):  # 2 s at 120 Hz, the operator in the calibration pose
+            writer.write(round(n * 1e9 / 120), stream.payload(n))
+    assert api.post("/api/source", json={"source": f"replay:{tmp_path / 'nope.jsonl'}"}
+                    ).status_code == 422
+    response = api.post("/api/source", json={"source": f"replay:{path}"})
+    assert response.status_code == 200, response.text
+    source = response.json()["source"]
+    assert source == "replay_take"
+    deadline = time.monotonic() + 20
+    while source not in api.get("/api/streams").json()["streams"]:
+        assert time.monotonic() < deadline, api.get("/api/status").json().get("replay_error")
+        time.sleep(0.1)
+    assert api.post("/api/source", json={"source": "synthetic"}).status_code == 200

@@ -78,3 +78,37 @@ def test_a_stream_that_stops_puts_the_robot_in_safe_hold_until_the_operator_resu
     with pytest.raises(CommandRejected, match="stale"):
         future.result(timeout=1)
     assert loop.snapshot.safety == "damped"  # nothing changed
+
+
+class RaisingListener:
+    def __init__(self):
+        self.calls = 0
+
+    def __call__(self, record):
+        self.calls += 1
+        raise OSError("disk full")
+
+
+@pytest.mark.slow
+def test_a_failing_policy_or_listener_is_counted_and_the_loop_keeps_running():
+    loop = make_loop(StoppingStream(stop_s=1e9))
+    listener = RaisingListener()
+    loop.listeners.append(listener)
+    loop.run_lockstep(3.0)
+    act = loop.policy.act
+    failures = {"left": 5}
+
+    def failing_act(observation):
+        if failures["left"]:
+            failures["left"] -= 1
+            raise RuntimeError("solver diverged")
+        return act(observation)
+
+    loop.policy.act = failing_act
+    loop.run_lockstep(2.0)
+    status = loop.status()
+    assert status["policy_errors"] == 5 and "solver diverged" in status["last_policy_error"]
+    assert "disk full" in status["last_listener_error"]
+    assert status["listener_errors"] == listener.calls == loop.ticks
+    assert loop.snapshot.safety == "running"
+    assert loop.tracking_means(recent=True)["E_l_pos"] < 0.05  # it recovered and tracks again
