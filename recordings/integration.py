@@ -2,7 +2,7 @@
 
 `attach(loop, recorder)` adds the recorder as a tick listener, taps the frame store for the raw
 input stream, records recalibrations as events, and answers `cmd.Recording` commands in the
-loop thread (start/stop/discard never wait for the disk there). It uses
+loop thread (stop and discard never wait for the disk there; start creates the episode folder). It uses
 `loop.command_handlers[cmd.Recording]` when the loop has that hook, else it wraps the loop's
 command dispatch.
 """
