@@ -2,9 +2,9 @@
 
 `attach(loop, recorder)` adds the recorder as a tick listener, taps the frame store for the raw
 input stream, records recalibrations as events, and answers `cmd.Recording` commands in the
-loop thread (stop and discard never wait for the disk there; start creates the episode folder). It uses
-`loop.command_handlers[cmd.Recording]` when the loop has that hook, else it wraps the loop's
-command dispatch.
+loop thread (stop and discard never wait for the disk there; start creates the episode folder;
+export runs on a thread of its own). It uses `loop.command_handlers[cmd.Recording]` when the loop
+has that hook, else it wraps the loop's command dispatch.
 """
 
 from __future__ import annotations
