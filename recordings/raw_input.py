@@ -7,10 +7,11 @@ message), so a recorded episode's raw input can be replayed like any replay file
     {"receive_ns":123456789,"message":{...the message exactly as received...}}
     {"receive_ns":123465123,"raw_b64":"..."}    (a payload that is not a one-line JSON object)
 
-`RawInputWriter` is the small interface the recorder writes through (`write(receive_ns,
-payload)`, `flush()`, `close()`); once `server.replay.ReplayWriter` is on main it can stand in
-for it. The recorder flushes it at least twice a second; a crash can leave a truncated last
-line, which the reader ignores and recovery cuts off.
+`RawInputWriter` is the small writer the recorder's writer thread uses (`write(receive_ns,
+payload)`, `flush()`, `close()`): unlike `server.replay.ReplayWriter` it takes no lock and
+flushes in batches, since only that thread writes. The recorder flushes it at least twice a
+second; a crash can leave a truncated last line, which the reader ignores and recovery cuts off.
+Reading is `server.replay.read_replay`.
 """
 
 from __future__ import annotations
@@ -19,12 +20,13 @@ import base64
 import json
 import os
 import time
-from collections.abc import Iterator
+
+from server.replay import REPLAY_FORMAT, REPLAY_VERSION, read_replay, read_replay_header
 
 __all__ = ["RAW_FORMAT", "RawInputWriter", "read_raw_header", "read_raw_input"]
 
-RAW_FORMAT = "extremcontrol-replay"
-RAW_VERSION = 1
+RAW_FORMAT = REPLAY_FORMAT
+RAW_VERSION = REPLAY_VERSION
 
 
 def _embeddable(payload: bytes) -> bool:
@@ -77,61 +79,6 @@ class RawInputWriter:
             self._file.close()
 
 
-def read_raw_header(path: str | os.PathLike) -> dict:
-    """The header of a raw-input file; ValueError if it is not one."""
-    with open(path, "rb") as f:
-        first = f.readline()
-    try:
-        header = json.loads(first)
-    except ValueError:
-        header = None
-    if not isinstance(header, dict) or header.get("format") != RAW_FORMAT:
-        raise ValueError(f"{path} is not an {RAW_FORMAT} file")
-    if header.get("version") != RAW_VERSION:
-        raise ValueError(f"{path}: raw-input version {header.get('version')!r} is not known "
-                         f"(this build reads {RAW_VERSION})")
-    return header
-
-
-def read_raw_input(path: str | os.PathLike) -> Iterator[tuple[int, bytes]]:
-    """(receive_ns, payload) of every message, in file order, streaming.
-
-    The payload of an embedded message is its JSON text as written (the bytes received). A
-    truncated last line (a crash mid-write) is skipped; a bad line before the last raises
-    ValueError naming it.
-    """
-    read_raw_header(path)
-    with open(path, "rb") as f:
-        f.readline()
-        bad: int | None = None
-        for number, line in enumerate(f, start=2):
-            if bad is not None:
-                raise ValueError(f"{path}: line {bad} is corrupt")
-            entry = _parse(line) if line.endswith(b"\n") else None
-            if entry is None:
-                bad = number
-                continue
-            yield entry
-
-
-_PREFIX = b'{"receive_ns":'
-_MESSAGE = b',"message":'
-
-
-def _parse(line: bytes) -> tuple[int, bytes] | None:
-    line = line.rstrip(b"\r\n")
-    if line.startswith(_PREFIX) and _MESSAGE in line and line.endswith(b"}"):
-        stamp, _, rest = line[len(_PREFIX):].partition(_MESSAGE)
-        payload = rest[:-1]
-        if stamp.lstrip(b"-").isdigit() and _embeddable(payload):
-            return int(stamp), payload
-    try:
-        entry = json.loads(line)
-        if not isinstance(entry.get("receive_ns"), int):
-            return None
-        if "message" in entry:
-            return entry["receive_ns"], json.dumps(entry["message"],
-                                                   separators=(",", ":")).encode()
-        return entry["receive_ns"], base64.b64decode(entry["raw_b64"], validate=True)
-    except (ValueError, KeyError, TypeError, AttributeError):
-        return None
+# The reading side is the server's replay reader: one format, one parser.
+read_raw_header = read_replay_header
+read_raw_input = read_replay
