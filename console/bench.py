@@ -1,8 +1,10 @@
 """Does the loop hold real time with the console open? (`extremcontrol bench console`)
 
 A real server (synthetic operator over zenoh on loopback, real-time loop, API, console) runs for
-`duration_s` with no browser, then for `duration_s` with the console open in one headless
-Chromium, then as long again with the 3D view paused (the browser still connected). Per phase:
+`duration_s` per phase: with no browser and with the console open in one headless Chromium, each
+at normal scheduling and at the real-time priority `extremcontrol serve` uses by default (all of
+the server's threads SCHED_FIFO, the loop one above: `server.scheduling`), switched in the same
+process; then with the 3D view paused (the browser still connected). Per phase:
 real-time factor (simulated over wall time), missed deadlines, stalls, safe holds, tick interval
 percentiles, the server process's CPU use, and, with the browser, the console's render rate and
 cost and the browser's CPU use (Chromium and its Playwright driver: this run's processes only).
@@ -61,6 +63,23 @@ def _descendants(root: int) -> list[int]:
     return found
 
 
+def _realtime_threads(pids: list[int]) -> int:
+    """How many threads of these processes run a real-time policy (the browser's: should be 0)."""
+    count = 0
+    for pid in pids:
+        try:
+            tasks = list(Path(f"/proc/{pid}/task").iterdir())
+        except OSError:
+            continue
+        for task in tasks:
+            try:
+                if int((task / "stat").read_text().rsplit(")", 1)[1].split()[38]) != 0:
+                    count += 1
+            except (OSError, IndexError, ValueError):
+                pass
+    return count
+
+
 class _TickClock:
     """A loop listener that keeps each tick's wall time (for interval percentiles)."""
 
@@ -110,6 +129,7 @@ def _phase(server, clock: _TickClock, duration_s: float, label: str, extra_pids=
         "load_average_1min": round(os.getloadavg()[0], 2),
     }
     if extra_pids:
+        out["browser_realtime_threads"] = _realtime_threads(list(extra_pids))
         out["browser_cpu_percent"] = round(100 * (_cpu_s(list(extra_pids)) - before["browser"])
                                            / wall, 1)
     if console is not None:
@@ -122,8 +142,22 @@ def _phase(server, clock: _TickClock, duration_s: float, label: str, extra_pids=
     return out
 
 
+def _set_scheduling(realtime: bool, priority: int) -> str:
+    """Switch every thread of this process to the real-time policy or back to normal, except
+    the calling one: it starts the browser, which must not inherit a real-time policy (a
+    browser at the server's priority takes the cores from it). Returns the policy in force."""
+    import threading
+
+    from server.scheduling import set_all_threads
+
+    loop_tid = next(t.native_id for t in threading.enumerate() if t.name == "loop")
+    set_all_threads(priority - 1 if realtime else None, loop_tid=loop_tid,
+                    loop_priority=priority, keep=(threading.get_native_id(),))
+    return "fifo" if realtime else "normal"
+
+
 def run_console_benchmark(duration_s: float = 30.0, timestep: float = 0.001,
-                          settle_s: float = 5.0) -> dict:
+                          settle_s: float = 5.0, priority: int = 20) -> dict:
     """Both phases; returns the JSON-able result."""
     from playwright.sync_api import sync_playwright
 
@@ -135,7 +169,8 @@ def run_console_benchmark(duration_s: float = 30.0, timestep: float = 0.001,
     with tempfile.TemporaryDirectory() as data:
         cfg = ServeCfg(loop=LoopCfg(timestep=timestep),
                        zenoh=ZenohCfg(listen=[free_tcp_endpoint()]), api_port=_free_port(),
-                       console_port=_free_port(), data_dir=Path(data))
+                       console_port=_free_port(), data_dir=Path(data),
+                       realtime_priority=priority)
         server = TeleopServer(cfg).start()
         clock = _TickClock()
         server.loop.listeners.append(clock)
@@ -149,7 +184,13 @@ def run_console_benchmark(duration_s: float = 30.0, timestep: float = 0.001,
                                  "base_mode": server.loop.base_mode,
                                  "render_hz": server.console.cfg.render_hz,
                                  "phase_s": duration_s, "cpus": os.cpu_count()},
-                      "note": NOTE}
+                      "note": NOTE, "scheduling": server.scheduling.as_dict()}
+            realtime = server.scheduling.policy == "fifo"
+            if realtime:
+                _set_scheduling(False, priority)
+                result["no_client_normal_priority"] = _phase(server, clock, duration_s,
+                                                             "no client, normal priority")
+                _set_scheduling(True, priority)
             result["no_client"] = _phase(server, clock, duration_s, "no client")
             with sync_playwright() as playwright:
                 browser = launch_chromium(playwright)
@@ -162,16 +203,16 @@ def run_console_benchmark(duration_s: float = 30.0, timestep: float = 0.001,
                 pids = _descendants(os.getpid())
                 result["one_browser"] = _phase(server, clock, duration_s, "one browser",
                                                extra_pids=pids)
-                # Diagnosis: the same browser at a lower CPU priority (nice 15), as if it ran on
-                # another machine or a GPU: what the loop does when the browser cannot take the
-                # cores from it.
-                for pid in pids:
-                    try:
-                        os.setpriority(os.PRIO_PROCESS, pid, 15)
-                    except OSError:
-                        pass
-                result["one_browser_niced"] = _phase(server, clock, duration_s,
-                                                     "one browser, niced", extra_pids=pids)
+                if realtime:
+                    # The baseline: the same server and browser at normal scheduling. It runs
+                    # second because a starved server leaves the page a backlog of scene
+                    # updates that takes a while to drain.
+                    _set_scheduling(False, priority)
+                    result["one_browser_normal_priority"] = _phase(
+                        server, clock, duration_s, "one browser, normal priority",
+                        extra_pids=pids)
+                    _set_scheduling(True, priority)
+                    time.sleep(settle_s)
                 # Diagnosis: the same browser with the 3D view paused (no scene updates, no
                 # redraws) separates the cost of drawing the robot from that of a connected page.
                 server.console.cfg.render_hz = 0.0

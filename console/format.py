@@ -62,7 +62,18 @@ def latency_tracking_markdown(status: Mapping) -> str:
         f"| real-time factor | {rtf_text} |",
         f"| missed deadlines | {status.get('deadline_misses', 0)} "
         f"(stalls {status.get('stalls', 0)}, ticks {status.get('ticks', 0)}) |",
+        f"| scheduling | {scheduling_text(status.get('scheduling'))} |",
     ])
+
+
+def scheduling_text(scheduling: Mapping | None) -> str:
+    """"real-time (SCHED_FIFO 20)", or "normal" and why (a read-out, not a warning box)."""
+    if not scheduling:
+        return "–"
+    if scheduling.get("policy") == "fifo":
+        return f"real-time (SCHED_FIFO {scheduling.get('loop_priority')})"
+    reason = scheduling.get("reason") or ""
+    return "normal" + (f" – {reason}" if reason else "")
 
 
 def health_markdown(health: Mapping[str, object], rejected: Mapping[str, int],

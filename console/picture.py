@@ -19,6 +19,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
+from server.scheduling import normal_priority
 from sim.errors import SimError
 from sim.render import render_keyframe
 
@@ -59,8 +60,9 @@ def _render_in_child(backend: str, timeout_s: float) -> np.ndarray | None:
         if backend == "osmesa":
             env.setdefault("PYOPENGL_PLATFORM", "osmesa")
         try:
-            subprocess.run([sys.executable, "-m", "console.picture", str(out)], env=env,
-                           timeout=timeout_s, check=True, capture_output=True)
+            with normal_priority():  # the render child must not run at real-time priority
+                subprocess.run([sys.executable, "-m", "console.picture", str(out)], env=env,
+                               timeout=timeout_s, check=True, capture_output=True)
             return np.asarray(Image.open(out).convert("RGB"))
         except (subprocess.SubprocessError, OSError):
             return None

@@ -14,6 +14,7 @@ from collections.abc import Callable
 from recordings.errors import RecordingError
 from server import commands as cmd
 from server.errors import CommandRejected
+from server.scheduling import lower_current_thread
 
 __all__ = ["attach", "loop_meta"]
 
@@ -52,6 +53,7 @@ def _export_in_background(root, report: dict) -> dict:
     report["last"] = result
 
     def run() -> None:
+        lower_current_thread()  # minutes of CPU (video): not at the server's real-time priority
         try:
             result.update(export_lerobot(ExportCfg(out=out, root=Path(root)), progress=False))
             result["state"] = "done"

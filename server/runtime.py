@@ -24,6 +24,7 @@ from server.errors import ServerError
 from server.headless import OperatorCfg
 from server.ingest import FrameStore, ZenohIngest
 from server.loop import LoopCfg, TeleopLoop
+from server.scheduling import Scheduling, inherited_fifo, normal_priority, raise_current_thread
 from server.sources import ReplayStream, SyntheticStream, ZenohPublisherThread
 from server.state_out import StatePublisher
 from server.synthetic import MOTIONS, MotionCfg, SwitchableOperator, SyntheticOperator
@@ -45,6 +46,8 @@ class ServeCfg:
     data_dir: Calibrations, episodes and reports live here.
     publish_state: Publish robot state and targets on zenoh at the policy rate.
     calibration_file: Load this calibration at start instead of calibrating.
+    realtime_priority: SCHED_FIFO priority of the loop thread, the server's other threads one
+        below (0: normal scheduling); see `server.scheduling` for why all of them.
     """
 
     loop: LoopCfg = field(default_factory=LoopCfg)
@@ -59,6 +62,7 @@ class ServeCfg:
     data_dir: Path = Path("data")
     publish_state: bool = True
     calibration_file: str | None = None
+    realtime_priority: int = 0
 
 
 def _is_loopback(host: str) -> bool:
@@ -93,9 +97,21 @@ class TeleopServer:
         self.recorder: Recorder | None = None
         self.replay_publisher: ZenohPublisherThread | None = None
         self.replay_error = ""
+        self.scheduling = Scheduling("normal", reason="not started")
+        self.loop_thread_id: int | None = None
 
     # ------------------------------------------------------------------ lifecycle
     def start(self) -> TeleopServer:
+        # Every thread started from here on inherits the real-time policy (the caller's own
+        # thread gets its policy back afterwards).
+        with inherited_fifo(self.cfg.realtime_priority) as scheduling:
+            self.scheduling = scheduling
+            if scheduling.policy != "fifo" and self.cfg.realtime_priority:
+                print(f"warning: {scheduling.reason}", file=sys.stderr)
+            self._start_parts()
+        return self
+
+    def _start_parts(self) -> None:
         cfg = self.cfg
         stream = self._operator_stream()
         if stream is not None:
@@ -116,6 +132,8 @@ class TeleopServer:
         self.loop.source_handler = self.start_replay
         self.loop.replay_supported = True
         self.loop.status_extras["replay_error"] = lambda: self.replay_error
+        self.loop.status_extras["scheduling"] = lambda: {
+            **self.scheduling.as_dict(), "loop_thread_id": self.loop_thread_id}
         if cfg.calibration_file:
             self.loop.load_calibration_file(cfg.calibration_file)
         # Ingestion opens once the loop exists, so the loop sees a stream from its first frame.
@@ -133,9 +151,14 @@ class TeleopServer:
             self.console.start()
         if self.publisher is not None:
             self.publisher.start()
-        self._spawn("loop", lambda: self.loop.run_realtime(self._stop.is_set))
+        self._spawn("loop", self._run_loop)
         self._start_api()
-        return self
+
+    def _run_loop(self) -> None:
+        self.loop_thread_id = threading.get_native_id()
+        if self.scheduling.policy == "fifo":
+            raise_current_thread(self.scheduling.loop_priority)
+        self.loop.run_realtime(self._stop.is_set)
 
     def _operator_stream(self):
         source = self.cfg.loop.source
@@ -175,7 +198,8 @@ class TeleopServer:
 
         def run() -> None:
             try:
-                stream = ReplayStream(path, source=source)
+                with normal_priority():  # reading the file is long work, publishing is not
+                    stream = ReplayStream(path, source=source)
                 publisher = ZenohPublisherThread(stream, ZenohCfg(
                     mode=self.cfg.zenoh.mode, listen=[], connect=list(self.cfg.zenoh.listen)))
                 previous, self.replay_publisher = self.replay_publisher, publisher

@@ -51,6 +51,9 @@ def add_serve(commands: argparse._SubParsersAction) -> None:
     p.add_argument("--expose", action="store_true", help="allow a non-loopback --host")
     p.add_argument("--token", default=None, help="API bearer token when exposed")
     p.add_argument("--no-console", action="store_true", help="API only")
+    p.add_argument("--rt-priority", type=int, default=20, metavar="N",
+                   help="SCHED_FIFO priority of the loop thread, the server's other threads one "
+                        "below, where permitted (0: normal scheduling; not used with --headless)")
     p.add_argument("--data-dir", default="data", help="calibrations, episodes, reports")
     p.set_defaults(run=run_serve)
 
@@ -95,11 +98,17 @@ def run_serve(args: argparse.Namespace) -> int:
         write_json(report, args.report or "-")
         return 0
     from server.runtime import ServeCfg, TeleopServer
+    from server.scheduling import check_priority
 
+    try:
+        check_priority(args.rt_priority)
+    except ValueError as exc:
+        raise ServerError(str(exc)) from None
     server = TeleopServer(ServeCfg(
         loop=loop, operator=operator, zenoh=zenoh, host=args.host, api_port=args.api_port,
         console_port=args.port, console=not args.no_console, expose=args.expose,
-        token=args.token, data_dir=Path(args.data_dir), calibration_file=args.calibration))
+        token=args.token, data_dir=Path(args.data_dir), calibration_file=args.calibration,
+        realtime_priority=args.rt_priority))
     server.start()
     try:
         server.serve_forever()

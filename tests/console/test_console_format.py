@@ -66,6 +66,11 @@ def test_latency_next_to_tracking_with_units():
     assert "**47.2 ms**" in text and "| control delay | **–** |" in text
     assert "12.3 mm" in text and "4.1 mm" in text and "(2.0°)" in text
     assert "0.997" in text and "| missed deadlines | 4 (stalls 1, ticks 900) |" in text
+    assert "| scheduling | – |" in text
+    fifo = {**status, "scheduling": {"policy": "fifo", "loop_priority": 20}}
+    assert "| scheduling | real-time (SCHED_FIFO 20) |" in latency_tracking_markdown(fifo)
+    denied = {**status, "scheduling": {"policy": "normal", "reason": "SCHED_FIFO not permitted"}}
+    assert "normal – SCHED_FIFO not permitted" in latency_tracking_markdown(denied)
 
 
 def test_stream_health_rows_and_rejections_by_cause():
