@@ -53,7 +53,8 @@ def served(tmp_path_factory):
                                 safety=SafetyCfg(stale_after_s=1.0)),
                    operator=OperatorCfg(motion=MotionCfg(motion="calibration")),
                    zenoh=ZenohCfg(listen=[free_tcp_endpoint()]), api_port=free_port(),
-                   console_port=free_port(), data_dir=tmp_path_factory.mktemp("data"))
+                   console_port=free_port(), data_dir=tmp_path_factory.mktemp("data"),
+                   realtime_priority=20)  # as `extremcontrol serve` runs (where permitted)
     server = TeleopServer(cfg).start()
     # Software WebGL spends ~0.2 s drawing each scene update, which makes every page action
     # take seconds; the 3D view stays paused while the test drives the panels, and runs at its
