@@ -11,15 +11,13 @@ import json
 import os
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import httpx
 import pytest
 
 from server.scheduling import check_priority
-from server.zenoh_cfg import free_tcp_endpoint
-from tests.recordings.test_recordings_server_crash import free_port
+from tests.recordings.test_recordings_server_crash import free_port, start_server, wait_calibrated
 
 ROOT = Path(__file__).resolve().parents[2]
 SCHED_FIFO = 1
@@ -139,25 +137,11 @@ def test_serve_refuses_a_priority_out_of_range_in_one_line():
 def test_real_server_runs_every_thread_fifo_and_the_loop_one_above(tmp_path):
     """`extremcontrol serve` at its default priority: the kernel's view of every thread."""
     port = free_port()
-    server = subprocess.Popen(
-        [sys.executable, "-m", "server.cli", "serve", "--no-console", "--api-port", str(port),
-         "--listen", free_tcp_endpoint(), "--data-dir", str(tmp_path)],
-        cwd=ROOT, env={**os.environ, "PYTHONPATH": str(ROOT)}, stdout=subprocess.DEVNULL,
-        stderr=subprocess.PIPE, text=True)
+    server = start_server(tmp_path, port)
     try:
         client = httpx.Client(base_url=f"http://127.0.0.1:{port}", timeout=10.0)
-        deadline = time.monotonic() + 90
-        status = None
-        while time.monotonic() < deadline:
-            assert server.poll() is None, server.stderr.read()[-2000:]
-            try:
-                status = client.get("/api/status").json()
-                if status.get("calibrated"):
-                    break
-            except httpx.HTTPError:
-                pass
-            time.sleep(0.2)
-        assert status and status.get("calibrated")
+        wait_calibrated(client, server)
+        status = client.get("/api/status").json()
         scheduling = status["scheduling"]
         policies = kernel_policies(server.pid)
         loop = policies.pop(scheduling["loop_thread_id"])
