@@ -19,7 +19,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from server.scheduling import normal_priority
+from server.app.scheduling import normal_priority
 from sim.errors import SimError
 from sim.render import render_keyframe
 

@@ -20,7 +20,7 @@ import viser
 from mjviser.conversions import get_body_name, is_fixed_body
 from mjviser.scene import ViserMujocoScene
 
-from server.snapshot import Snapshot
+from server.loop.snapshot import Snapshot
 
 LAYERS: tuple[str, ...] = ("robot", "floor", "operator", "targets")
 OPERATOR_RGB = (255, 140, 30)

@@ -18,8 +18,8 @@ from typing import TYPE_CHECKING, Any
 import viser
 
 from console.errors import NotInControl
-from server.commands import Command
 from server.errors import CommandRejected
+from server.loop.commands import Command
 
 if TYPE_CHECKING:
     from console.app import ConsoleServer

@@ -11,7 +11,7 @@ import time
 from dataclasses import dataclass, field
 from typing import Any
 
-from server.snapshot import Snapshot
+from server.loop.snapshot import Snapshot
 
 
 @dataclass(frozen=True)

@@ -3,7 +3,7 @@ recorded episode, via `episode_report`).
 
     extremcontrol replay-compare EPISODE --eta 0.5     (once the server runs replays)
 
-`compare_reports(a, b)` takes two report dicts with the keys of `server.headless.build_report`
+`compare_reports(a, b)` takes two report dicts with the keys of `server.app.headless.build_report`
 (missing keys show as "—") and returns the table as text.
 """
 
@@ -15,7 +15,7 @@ import numpy as np
 
 from controller.errors import DelayEstimationError
 from controller.links import LINK_NAMES
-from server.timing import STAGES
+from server.loop.timing import STAGES
 
 __all__ = ["compare_reports", "episode_report"]
 
@@ -97,7 +97,7 @@ def episode_report(reader) -> dict:
     means, stage timings, and the latency estimated from its targets and links as the loop's
     LatencyTracker does (last 60 s; operator samples are the ticks' frames, stamped at their
     receive time). Streams the episode batch by batch."""
-    from server.latency import LatencyTracker
+    from server.loop.latency import LatencyTracker
     from sim.g1 import joint_group
 
     arms = np.array([joint_group(n) == "arms" for n in reader.joint_names])

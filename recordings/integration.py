@@ -12,9 +12,9 @@ from __future__ import annotations
 from collections.abc import Callable
 
 from recordings.errors import RecordingError
-from server import commands as cmd
+from server.app.scheduling import lower_current_thread
 from server.errors import CommandRejected
-from server.scheduling import lower_current_thread
+from server.loop import commands as cmd
 
 __all__ = ["attach", "loop_meta"]
 

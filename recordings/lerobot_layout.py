@@ -25,7 +25,7 @@ import numpy as np
 import pyarrow as pa
 
 from controller.links import LINK_NAMES
-from server.timing import STAGES
+from server.loop.timing import STAGES
 
 __all__ = ["CODEBASE_VERSION", "VIDEO_KEY", "build_features", "frames_from_arrays"]
 

@@ -8,10 +8,10 @@ message), so a recorded episode's raw input can be replayed like any replay file
     {"receive_ns":123465123,"raw_b64":"..."}    (a payload that is not a one-line JSON object)
 
 `RawInputWriter` is the small writer the recorder's writer thread uses (`write(receive_ns,
-payload)`, `flush()`, `close()`): unlike `server.replay.ReplayWriter` it takes no lock and
+payload)`, `flush()`, `close()`): unlike `server.io.replay_format.ReplayWriter` it takes no lock and
 flushes in batches, since only that thread writes. The recorder flushes it at least twice a
 second; a crash can leave a truncated last line, which the reader ignores and recovery cuts off.
-Reading is `server.replay.read_replay`.
+Reading is `server.io.replay_format.read_replay`.
 """
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ import json
 import os
 import time
 
-from server.replay import REPLAY_FORMAT, REPLAY_VERSION, read_replay, read_replay_header
+from server.io.replay_format import REPLAY_FORMAT, REPLAY_VERSION, read_replay, read_replay_header
 
 __all__ = ["RAW_FORMAT", "RawInputWriter", "read_raw_header", "read_raw_input"]
 

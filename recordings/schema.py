@@ -17,7 +17,7 @@ import numpy as np
 import pyarrow as pa
 
 from controller.links import NUM_LINKS
-from server.timing import STAGES
+from server.loop.timing import STAGES
 
 __all__ = ["COLUMNS", "Column", "TickBatchBuilder", "tick_schema"]
 
@@ -141,7 +141,7 @@ class TickBatchBuilder:
             self._vec[name][i] = np.asarray(value, float).reshape(-1) if np.ndim(value) else value
 
     def add(self, record) -> None:
-        """Append one TickRecord (server.tick.TickRecord)."""
+        """Append one TickRecord (server.loop.tick_record.TickRecord)."""
         i = self.rows
         if i >= self.capacity:
             raise IndexError("TickBatchBuilder is full: call batch() first")

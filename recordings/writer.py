@@ -118,7 +118,7 @@ def warm_up(compression: str | None) -> None:
     import pyarrow.ipc as ipc
 
     from recordings.schema import TickBatchBuilder
-    from recordings.synthetic import synthetic_tick
+    from recordings.synthetic_ticks import synthetic_tick
 
     builder = TickBatchBuilder(3, capacity=1)
     builder.add(synthetic_tick(20, num_joints=3))

@@ -1,59 +1,19 @@
-"""server: the real-time loop, zenoh ingestion and publishing, the wire format, stream health,
-operator sources, the control API, the command line and headless runs.
+"""server: the real-time teleoperation server, in wings that import one way
+(cli → bench → app → loop / operators → io).
 
-Re-exported here: the input side (wire format v1, ingestion, sources, replay files).
+- `server.io`: the input side: wire format v1, stream bases, body maps, ingestion, stream
+  health, zenoh configuration, the replay file format.
+- `server.loop`: the loop that owns the simulation, its commands, status, safety, tuning,
+  latency estimates and calibration store.
+- `server.operators`: operators without hardware: the synthetic operator, streams, the publisher.
+- `server.app`: the process: runtime, control API, headless runs, scheduling, state out.
+- `server.cli`: the `extremcontrol` command line.
+- `server.bench`: benchmarks and experiments that print JSON.
+
+Re-exported here: the input side (`server.io`), what an integrator needs to feed the server.
 """
 
-import os
+from server.io import *  # noqa: F403 - the input side is this package's face
+from server.io import __all__ as _io_all
 
-# Offscreen rendering (the console's calibration picture, video export) on a machine without a
-# display: EGL unless the user chose otherwise. MuJoCo reads this when it is first imported.
-os.environ.setdefault("MUJOCO_GL", "egl")
-
-from server.bases import BASIS_PRESETS, BasisError, basis_matrix
-from server.bodymap import (
-    DEFAULT_OPTITRACK_MAP,
-    DEFAULT_STEAMVR_MAP,
-    BodyMap,
-    default_body_map,
-    load_body_map,
-)
-from server.frames import PoseFrame
-from server.health import StreamHealth
-from server.ingest import REJECTION_CAUSES, FrameStore, ZenohIngest
-from server.replay import ReplayWriter, read_replay, read_replay_header
-from server.sources import ReplayStream, SyntheticStream, ZenohPublisherThread
-from server.wire import WIRE_VERSION, WireError, WireFrame, decode, encode
-from server.zenoh_cfg import INPUT_KEY_EXPR, KEY_PREFIX, STATE_KEY, ZenohCfg, input_key
-
-__all__ = [
-    "BASIS_PRESETS",
-    "DEFAULT_OPTITRACK_MAP",
-    "DEFAULT_STEAMVR_MAP",
-    "INPUT_KEY_EXPR",
-    "KEY_PREFIX",
-    "REJECTION_CAUSES",
-    "STATE_KEY",
-    "WIRE_VERSION",
-    "BasisError",
-    "BodyMap",
-    "FrameStore",
-    "PoseFrame",
-    "ReplayStream",
-    "ReplayWriter",
-    "StreamHealth",
-    "SyntheticStream",
-    "WireError",
-    "WireFrame",
-    "ZenohCfg",
-    "ZenohIngest",
-    "ZenohPublisherThread",
-    "basis_matrix",
-    "decode",
-    "default_body_map",
-    "encode",
-    "input_key",
-    "load_body_map",
-    "read_replay",
-    "read_replay_header",
-]
+__all__ = list(_io_all)

@@ -11,7 +11,7 @@ import viser
 
 from console.format import calibration_markdown
 from console.session import Panel
-from server import commands as cmd
+from server.loop import commands as cmd
 
 POSE_TEXT = ("**Calibration pose** — stand upright, feet under the hips, both arms stretched "
              "straight forward at shoulder height. Press *Calibrate*, take the pose during the "

@@ -9,7 +9,7 @@ from __future__ import annotations
 import viser
 
 from console.session import Panel
-from server import commands as cmd
+from server.loop import commands as cmd
 
 ACTIONS = ("start", "stop", "discard", "export")
 

@@ -7,8 +7,8 @@ from __future__ import annotations
 import viser
 
 from console.session import Panel
-from server import commands as cmd
-from server.synthetic import MOTIONS
+from server.loop import commands as cmd
+from server.operators.synthetic_operator import MOTIONS
 
 POLICIES = ("ik", "loco-ik", "checkpoint")
 NO_SOURCE = "(none seen)"

@@ -14,8 +14,8 @@ import viser
 
 from console.session import Panel
 from console.theory_readout import THEORY_OMEGA, tuning_markdown
-from server import commands as cmd
-from server.tuning import OMEGA_N_RANGE
+from server.loop import commands as cmd
+from server.loop.tuning import OMEGA_N_RANGE
 
 FIELDS: tuple[tuple[str, str, float, str], ...] = (
     ("omega_n", "ω_n (rad/s)", 0.5, "natural frequency of every joint's PD loop; kp = M ω_n², "

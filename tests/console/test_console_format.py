@@ -16,10 +16,10 @@ from console.format import (
 from console.panels.recording import episodes_markdown
 from console.panels.tuning import in_force, indirect_label, staged_changes
 from controller.calibration import calibrate
-from server.health import StreamHealth
-from server.loop_status import calibration_summary
-from server.synthetic import HumanBody, SyntheticOperator
-from server.tuning import Tuning, updated
+from server.io.stream_health import StreamHealth
+from server.loop.status import calibration_summary
+from server.loop.tuning import Tuning, updated
+from server.operators.synthetic_operator import HumanBody, SyntheticOperator
 
 
 @pytest.fixture(scope="module")

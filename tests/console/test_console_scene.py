@@ -16,10 +16,10 @@ import viser
 
 from console.picture import SIZE, calibration_pose_image, drawn_figure
 from console.scene import BESIDE_M, RobotScene
-from server.ingest import FrameStore
-from server.loop import LoopCfg, TeleopLoop
-from server.sources import SyntheticStream
-from server.synthetic import MotionCfg, SyntheticOperator
+from server.io.ingest import FrameStore
+from server.loop.teleop_loop import LoopCfg, TeleopLoop
+from server.operators.streams import SyntheticStream
+from server.operators.synthetic_operator import MotionCfg, SyntheticOperator
 
 pytestmark = pytest.mark.slow
 
@@ -112,7 +112,7 @@ def test_drawn_figure_when_nothing_renders(loop):
 
 def test_the_console_redraws_a_simulation_the_loop_rebuilt():
     from console.app import ConsoleServer
-    from server import commands as cmd
+    from server.loop import commands as cmd
 
     loop = TeleopLoop(LoopCfg(realtime=False), FrameStore(),
                       stream=SyntheticStream(SyntheticOperator()))

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from console.theory_readout import THEORY_OMEGA, bound_line, delay_rows, fmt_ms, tuning_markdown
-from server.tuning import Tuning, updated
+from server.loop.tuning import Tuning, updated
 
 README = {0.0: (193.8, 200.0, 203.8), 0.5: (96.9, 100.0, 107.8), 0.9: (30.0, 20.0, 42.4)}
 

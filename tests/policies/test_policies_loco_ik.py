@@ -21,8 +21,8 @@ from policies.arm_ik import ArmIK  # noqa: E402
 from policies.base import PolicyInput  # noqa: E402
 from policies.loco_ik import LocoIKPolicy  # noqa: E402
 from policies.rollout import RolloutCfg, robot_state, run_rollout  # noqa: E402
-from server.bench_loco import support_switches  # noqa: E402
-from server.synthetic import HumanBody, MotionCfg, SyntheticOperator  # noqa: E402
+from server.bench.loco_ik import support_switches  # noqa: E402
+from server.operators.synthetic_operator import HumanBody, MotionCfg, SyntheticOperator  # noqa: E402
 from sim import G1ModelCfg, G1Sim, build_g1_model, g1, robot_calibration_pose  # noqa: E402
 
 

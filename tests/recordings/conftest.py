@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 from recordings import Recorder, RecorderCfg
-from recordings.synthetic import raw_payload, synthetic_joint_names, synthetic_tick
+from recordings.synthetic_ticks import raw_payload, synthetic_joint_names, synthetic_tick
 
 META = {"joint_names": synthetic_joint_names(), "policy_hz": 50.0, "policy": "synthetic",
         "base_mode": "fixed", "timestep": 0.001, "source": "synthetic"}

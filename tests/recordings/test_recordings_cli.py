@@ -6,7 +6,7 @@ import json
 
 from recordings import Recorder
 from recordings.writer import CLOSE
-from server.cli import main
+from server.cli.main import main
 
 
 def test_export_command_writes_a_dataset_and_reports_user_errors(tmp_path, record, capsys):

@@ -22,12 +22,12 @@ import pytest
 
 from recordings import EpisodeReader, Recorder, RecorderCfg
 from recordings.raw_input import read_raw_input
-from recordings.synthetic import raw_payload, synthetic_tick
+from recordings.synthetic_ticks import raw_payload, synthetic_tick
 
 CHILD = textwrap.dedent("""
     import sys, time
     from recordings import Recorder
-    from recordings.synthetic import raw_payload, synthetic_joint_names, synthetic_tick
+    from recordings.synthetic_ticks import raw_payload, synthetic_joint_names, synthetic_tick
     meta = {"joint_names": synthetic_joint_names(), "policy_hz": 50.0}
     rec = Recorder(sys.argv[1])
     done = rec.start("finished before the crash", {"version": 1}, meta)

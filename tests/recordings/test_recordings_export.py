@@ -19,8 +19,8 @@ import pyarrow.parquet as pq
 import pytest
 
 from recordings import ExportCfg, Recorder, RecordingError, export_lerobot
-from recordings.synthetic import synthetic_tick
-from server.timing import STAGES
+from recordings.synthetic_ticks import synthetic_tick
+from server.loop.timing import STAGES
 
 EPISODES = [(120, "pick the red cube", 10), (75, "wave", 0), (90, "pick the red cube", 30)]
 

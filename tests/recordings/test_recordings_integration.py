@@ -2,7 +2,8 @@
 episode into a fresh loop with its recorded calibration and check that every replayed tick maps
 the same operator frames to the same targets as the recorded tick did.
 
-Needs the server's input side (server.sources, server.ingest); skipped where it is missing.
+Needs the server's input side (server.operators.streams, server.io.ingest); skipped where it is
+missing.
 """
 
 from __future__ import annotations
@@ -10,19 +11,19 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-pytest.importorskip("server.sources")
+pytest.importorskip("server.operators.streams")
 
 from controller.calibration import MappingCalibration  # noqa: E402
 from recordings import EpisodeReader, Recorder, attach  # noqa: E402
 from recordings.compare import compare_reports  # noqa: E402
-from recordings.replay import EpisodeReplay  # noqa: E402
-from recordings.replay_run import replay_episode  # noqa: E402
-from server import commands as cmd  # noqa: E402
+from recordings.episode_replay import EpisodeReplay  # noqa: E402
+from recordings.replay_compare import replay_episode  # noqa: E402
 from server.errors import CommandRejected  # noqa: E402
-from server.ingest import FrameStore  # noqa: E402
-from server.loop import LoopCfg, TeleopLoop  # noqa: E402
-from server.sources import SyntheticStream  # noqa: E402
-from server.synthetic import HumanBody, MotionCfg, SyntheticOperator  # noqa: E402
+from server.io.ingest import FrameStore  # noqa: E402
+from server.loop import commands as cmd  # noqa: E402
+from server.loop.teleop_loop import LoopCfg, TeleopLoop  # noqa: E402
+from server.operators.streams import SyntheticStream  # noqa: E402
+from server.operators.synthetic_operator import HumanBody, MotionCfg, SyntheticOperator  # noqa: E402
 
 
 def _synthetic_loop() -> TeleopLoop:

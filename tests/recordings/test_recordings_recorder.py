@@ -15,8 +15,8 @@ import pytest
 from recordings import EpisodeReader, Recorder, RecorderBusyError, RecorderCfg, RecordingError
 from recordings.raw_input import read_raw_input
 from recordings.storage import file_digests
-from recordings.synthetic import raw_payload, synthetic_tick
-from server.timing import STAGES
+from recordings.synthetic_ticks import raw_payload, synthetic_tick
+from server.loop.timing import STAGES
 
 
 def test_every_tick_field_round_trips(recorder, record):

@@ -10,9 +10,9 @@ import pytest
 
 from recordings import EpisodeReader, RecordingError
 from recordings.compare import compare_reports, episode_report
-from recordings.replay import EpisodeReplay
-from recordings.synthetic import raw_payload, synthetic_tick
-from server.timing import STAGES
+from recordings.episode_replay import EpisodeReplay
+from recordings.synthetic_ticks import raw_payload, synthetic_tick
+from server.loop.timing import STAGES
 
 
 def test_replay_stream_gives_the_recorded_messages_on_their_recorded_clock(recorder, record,

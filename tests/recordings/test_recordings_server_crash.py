@@ -20,7 +20,7 @@ from pathlib import Path
 import httpx
 import pytest
 
-from server.zenoh_cfg import free_tcp_endpoint
+from server.io.zenoh_config import free_tcp_endpoint
 
 ROOT = Path(__file__).resolve().parents[2]
 

@@ -12,7 +12,7 @@ import pyarrow.parquet as pq
 import pytest
 
 from recordings import ExportCfg, Recorder, export_lerobot
-from recordings.synthetic import synthetic_tick
+from recordings.synthetic_ticks import synthetic_tick
 
 av = pytest.importorskip("av")
 

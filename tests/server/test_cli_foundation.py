@@ -7,9 +7,9 @@ import json
 
 import numpy as np
 
-from server.bench_mapping import run_mapping_benchmark
-from server.cli import main
-from server.stand import StandCfg, run_stand
+from server.app.stand import StandCfg, run_stand
+from server.bench.mapping import run_mapping_benchmark
+from server.cli.main import main
 
 
 def test_stand_holds_the_free_base_robot_up_and_prints_once_a_second():

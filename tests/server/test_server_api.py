@@ -8,8 +8,8 @@ import time
 import httpx
 import pytest
 
-from server.runtime import ServeCfg, TeleopServer
-from server.zenoh_cfg import ZenohCfg, free_tcp_endpoint
+from server.app.runtime import ServeCfg, TeleopServer
+from server.io.zenoh_config import ZenohCfg, free_tcp_endpoint
 
 
 def free_port() -> int:
@@ -97,9 +97,9 @@ def test_synthetic_motion_can_be_switched_and_unknown_motions_are_refused(api):
 
 
 def test_a_replay_file_becomes_a_source(api, tmp_path):
-    from server.replay import ReplayWriter
-    from server.sources import SyntheticStream
-    from server.synthetic import SyntheticOperator
+    from server.io.replay_format import ReplayWriter
+    from server.operators.streams import SyntheticStream
+    from server.operators.synthetic_operator import SyntheticOperator
 
     path = tmp_path / "take.jsonl"
     stream = SyntheticStream(SyntheticOperator(), source="recorded")

@@ -6,13 +6,13 @@ import numpy as np
 import pytest
 
 from controller.mapping import CartesianMapping
-from server import commands as cmd
-from server.calibrations import CalibrationStore
 from server.errors import CommandRejected
-from server.ingest import FrameStore
-from server.loop import LoopCfg, TeleopLoop
-from server.sources import SyntheticStream
-from server.synthetic import MotionCfg, SyntheticOperator
+from server.io.ingest import FrameStore
+from server.loop import commands as cmd
+from server.loop.calibration_store import CalibrationStore
+from server.loop.teleop_loop import LoopCfg, TeleopLoop
+from server.operators.streams import SyntheticStream
+from server.operators.synthetic_operator import MotionCfg, SyntheticOperator
 
 
 def run_command(loop, command):

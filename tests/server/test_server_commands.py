@@ -4,13 +4,13 @@ from __future__ import annotations
 
 import pytest
 
-from server import commands as cmd
-from server.calibrations import CalibrationStore
 from server.errors import CommandRejected
-from server.ingest import FrameStore
-from server.loop import LoopCfg, TeleopLoop
-from server.sources import SyntheticStream
-from server.synthetic import MotionCfg, SyntheticOperator
+from server.io.ingest import FrameStore
+from server.loop import commands as cmd
+from server.loop.calibration_store import CalibrationStore
+from server.loop.teleop_loop import LoopCfg, TeleopLoop
+from server.operators.streams import SyntheticStream
+from server.operators.synthetic_operator import MotionCfg, SyntheticOperator
 
 
 class CutStream:

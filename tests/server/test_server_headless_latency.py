@@ -16,9 +16,9 @@ import math
 import pytest
 
 from controller.theory import zoh_delay
-from server.headless import HeadlessCfg, OperatorCfg, run_headless
-from server.loop import LoopCfg
-from server.synthetic import MotionCfg
+from server.app.headless import HeadlessCfg, OperatorCfg, run_headless
+from server.loop.teleop_loop import LoopCfg
+from server.operators.synthetic_operator import MotionCfg
 
 OMEGA_N = 10.0
 FREQUENCY_HZ = 0.5  # ω = 3.14 rad/s, the paper's test frequency

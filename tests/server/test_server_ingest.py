@@ -11,11 +11,11 @@ import pytest
 
 from controller.links import LINK_NAMES, TORSO
 from controller.mapping import torso_quat_from_headset
-from server.bodymap import DEFAULT_OPTITRACK_MAP, BodyMap, load_body_map
-from server.ingest import FrameStore
-from server.sources import SyntheticStream
-from server.synthetic import HumanBody, MotionCfg, SyntheticOperator
-from server.wire import encode, encode_message
+from server.io.body_map import DEFAULT_OPTITRACK_MAP, BodyMap, load_body_map
+from server.io.ingest import FrameStore
+from server.io.wire import encode, encode_message
+from server.operators.streams import SyntheticStream
+from server.operators.synthetic_operator import HumanBody, MotionCfg, SyntheticOperator
 
 MS = 1_000_000  # ns
 OPERATOR = SyntheticOperator(HumanBody(), MotionCfg(motion="reach", calibration_s=0.2))

@@ -6,11 +6,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from server.headless import HeadlessCfg, OperatorCfg, build_report
-from server.ingest import FrameStore
-from server.loop import LoopCfg, TeleopLoop
-from server.sources import SyntheticStream
-from server.synthetic import MotionCfg, SyntheticOperator
+from server.app.headless import HeadlessCfg, OperatorCfg, build_report
+from server.io.ingest import FrameStore
+from server.loop.teleop_loop import LoopCfg, TeleopLoop
+from server.operators.streams import SyntheticStream
+from server.operators.synthetic_operator import MotionCfg, SyntheticOperator
 
 
 def run(motion: str, duration_s: float):

@@ -7,12 +7,12 @@ import json
 import numpy as np
 import pytest
 
-from server import commands as cmd
 from server.errors import CommandRejected
-from server.ingest import FrameStore
-from server.loop import LoopCfg, TeleopLoop
-from server.sources import SyntheticStream
-from server.synthetic import MotionCfg, SyntheticOperator
+from server.io.ingest import FrameStore
+from server.loop import commands as cmd
+from server.loop.teleop_loop import LoopCfg, TeleopLoop
+from server.operators.streams import SyntheticStream
+from server.operators.synthetic_operator import MotionCfg, SyntheticOperator
 
 
 class StoppingStream:

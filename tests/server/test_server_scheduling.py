@@ -1,4 +1,4 @@
-"""Real-time scheduling of the server's threads (server.scheduling), checked against the kernel.
+"""Real-time scheduling of the server's threads (server.app.scheduling), checked against the kernel.
 
 Each case runs in a child interpreter, so pytest's own threads keep their policy. Policies are
 read back from /proc/<pid>/task/<tid>/stat (fields 40 and 41: rt_priority and policy), an
@@ -16,7 +16,7 @@ from pathlib import Path
 import httpx
 import pytest
 
-from server.scheduling import check_priority
+from server.app.scheduling import check_priority
 from tests.recordings.test_recordings_server_crash import free_port, start_server, wait_calibrated
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -39,7 +39,8 @@ def kernel_policies(pid: int) -> dict[int, tuple[int, int]]:
 
 CHILD = r"""
 import json, os, subprocess, sys, threading
-from server.scheduling import inherited_fifo, lower_current_thread, normal_priority, thread_policy
+from server.app.scheduling import (inherited_fifo, lower_current_thread, normal_priority,
+                                   thread_policy)
 
 def child_policy():
     return int(subprocess.run([sys.executable, "-c", "import os; print(os.sched_getscheduler(0))"],
@@ -93,7 +94,7 @@ def test_threads_started_inside_inherit_fifo_and_children_and_the_caller_do_not(
 
 UNPRIVILEGED_CHILD = r"""
 import json, os, resource, threading
-from server.scheduling import inherited_fifo, thread_policy
+from server.app.scheduling import inherited_fifo, thread_policy
 
 # An ordinary user: no real-time budget, and no capabilities once the effective uid is not 0.
 resource.setrlimit(resource.RLIMIT_RTPRIO, (0, 0))

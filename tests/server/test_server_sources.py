@@ -7,10 +7,10 @@ import json
 import numpy as np
 import pytest
 
-from server.ingest import FrameStore
-from server.replay import ReplayWriter, read_replay, read_replay_header
-from server.sources import ReplayStream, SyntheticStream
-from server.synthetic import HumanBody, MotionCfg, SyntheticOperator
+from server.io.ingest import FrameStore
+from server.io.replay_format import ReplayWriter, read_replay, read_replay_header
+from server.operators.streams import ReplayStream, SyntheticStream
+from server.operators.synthetic_operator import HumanBody, MotionCfg, SyntheticOperator
 
 OPERATOR = SyntheticOperator(HumanBody(height_m=1.6), MotionCfg(motion="reciprocate"))
 

@@ -7,7 +7,7 @@ import pytest
 
 from controller.gains import gains_from_impedance
 from server.errors import CommandRejected
-from server.tuning import JointGains, Tuning, updated
+from server.loop.tuning import JointGains, Tuning, updated
 from sim import g1
 from sim.model import actuated_joint_names, load_g1_spec
 

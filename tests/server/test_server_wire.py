@@ -17,10 +17,10 @@ from controller.quaternion import (
     quat_mul,
     quat_to_matrix,
 )
-from server._fastrot import matrices_to_quats, torso_from_headset
-from server.bases import BASIS_PRESETS, BasisError, basis_matrix
-from server.ingest import FrameStore
-from server.wire import WireError, decode, encode, encode_message
+from server.io._fastrot import matrices_to_quats, torso_from_headset
+from server.io.bases import BASIS_PRESETS, BasisError, basis_matrix
+from server.io.ingest import FrameStore
+from server.io.wire import WireError, decode, encode, encode_message
 
 DOCS = pathlib.Path(__file__).resolve().parents[2] / "docs" / "wire-format.md"
 H = math.sqrt(0.5)  # cos 45 deg = sin 45 deg

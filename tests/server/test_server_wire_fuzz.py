@@ -11,10 +11,10 @@ import numpy as np
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from server.ingest import REJECTION_CAUSES, FrameStore
-from server.sources import SyntheticStream
-from server.synthetic import SyntheticOperator
-from server.wire import encode_message
+from server.io.ingest import REJECTION_CAUSES, FrameStore
+from server.io.wire import encode_message
+from server.operators.streams import SyntheticStream
+from server.operators.synthetic_operator import SyntheticOperator
 
 # FUZZ_EXAMPLES=20000 for a long run; the default keeps the suite fast.
 FUZZ = settings(max_examples=int(os.environ.get("FUZZ_EXAMPLES", "300")), deadline=None,

@@ -12,11 +12,11 @@ import time
 import numpy as np
 import pytest
 
-from server.ingest import FrameStore, ZenohIngest
-from server.replay import ReplayWriter
-from server.sources import SyntheticStream, ZenohPublisherThread
-from server.synthetic import HumanBody, MotionCfg, SyntheticOperator
-from server.zenoh_cfg import ZenohCfg, free_tcp_endpoint, input_key
+from server.io.ingest import FrameStore, ZenohIngest
+from server.io.replay_format import ReplayWriter
+from server.io.zenoh_config import ZenohCfg, free_tcp_endpoint, input_key
+from server.operators.streams import SyntheticStream, ZenohPublisherThread
+from server.operators.synthetic_operator import HumanBody, MotionCfg, SyntheticOperator
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 OPERATOR = SyntheticOperator(HumanBody(), MotionCfg(motion="reach", calibration_s=0.2))
@@ -155,7 +155,7 @@ def test_the_publish_command_plays_a_replay_file(tmp_path):
 
 
 def test_publish_command_errors_are_one_line(capsys):
-    from server.cli import main
+    from server.cli.main import main
 
     assert main(["publish", "--quiet", "--source", "bad/id", "--duration", "0.1"]) == 2
     err = capsys.readouterr().err
@@ -182,7 +182,7 @@ def test_send_stamps_are_patched_in_just_before_the_put():
 
 
 def test_the_ingest_benchmark_prints_the_promised_json(tmp_path):
-    from server.cli import main
+    from server.cli.main import main
 
     path = tmp_path / "bench.json"
     assert main(["bench", "ingest", "--frames", "20", "--latency-s", "0.3",

@@ -9,7 +9,7 @@ import sys
 
 import pytest
 
-from server.zenoh_cfg import free_tcp_endpoint
+from server.io.zenoh_config import free_tcp_endpoint
 
 
 @pytest.mark.slow

@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 
 from controller.gains import gains_from_impedance
-from server.cli import main
+from server.cli.main import main
 from sim.delay_experiment import ROW_FIELDS, DelayExperimentCfg, run_delay_experiment
 from sim.impedance import load_gains
 from sim.joint_tracking import SineTrackingCfg, target_sequence, track_sine

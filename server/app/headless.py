@@ -1,0 +1,210 @@
+"""Headless runs: the server with an operator source for a fixed duration, then a report JSON.
+
+`extremcontrol serve --headless --source synthetic --motion reciprocate --duration 20 --eta 0.9
+--omega-n 10 --report out.json`. With `--fast` the run is lock-step on simulated time
+(deterministic, as fast as the CPU allows); otherwise it runs in real time with the operator
+publishing over zenoh like an external streamer.
+"""
+
+from __future__ import annotations
+
+import resource
+import sys
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from controller.errors import DelayEstimationError
+from controller.theory import delay_exact, zoh_delay
+from server.io.ingest import FrameStore, ZenohIngest
+from server.io.zenoh_config import ZenohCfg
+from server.loop.teleop_loop import LoopCfg, TeleopLoop
+from server.operators.streams import ReplayStream, SyntheticStream, ZenohPublisherThread
+from server.operators.synthetic_operator import HumanBody, MotionCfg, SyntheticOperator
+
+
+@dataclass(kw_only=True)
+class OperatorCfg:
+    """The synthetic operator: body, motion and stream style."""
+
+    body: HumanBody = field(default_factory=HumanBody)
+    motion: MotionCfg = field(default_factory=MotionCfg)
+    style: str = "optitrack"
+    rate_hz: float = 120.0
+
+
+@dataclass(kw_only=True)
+class HeadlessCfg:
+    """Attributes:
+    loop: The loop's configuration (its `realtime` flag picks the clock).
+    duration_s: Simulated seconds to run (for an external source: seconds of its stream).
+    operator: The synthetic operator, when `loop.source` is "synthetic".
+    replay: A replay file, when the source is "replay:FILE".
+    zenoh: The server's zenoh session (real time only).
+    settle_s: Seconds after calibration excluded from the latency estimates.
+    wait_for_source_s: How long to wait for an external source's first frame.
+    """
+
+    loop: LoopCfg = field(default_factory=LoopCfg)
+    duration_s: float = 20.0
+    operator: OperatorCfg = field(default_factory=OperatorCfg)
+    replay: str | None = None
+    zenoh: ZenohCfg = field(default_factory=ZenohCfg)
+    settle_s: float = 2.0
+    wait_for_source_s: float = 30.0
+    calibration_file: str | None = None
+
+
+def _stream_for(cfg: HeadlessCfg):
+    source = cfg.loop.source
+    if source == "synthetic":
+        operator = SyntheticOperator(cfg.operator.body, cfg.operator.motion)
+        return SyntheticStream(operator, source="synthetic", style=cfg.operator.style,
+                               rate_hz=cfg.operator.rate_hz)
+    if source.startswith("replay:"):
+        stream = ReplayStream(source.removeprefix("replay:"))
+        return stream
+    return None
+
+
+def run_headless(cfg: HeadlessCfg, progress: bool = True) -> dict:
+    """Run and return the report."""
+    stream = _stream_for(cfg)
+    if stream is not None:
+        cfg.loop.source = stream.source
+    store = FrameStore(stale_after_s=cfg.loop.safety.stale_after_s)
+    wall_start = time.monotonic()
+    if not cfg.loop.realtime:
+        if stream is None:
+            raise ValueError("--fast (lock-step) needs --source synthetic or replay:FILE; an "
+                             "external streamer runs in real time")
+        loop = TeleopLoop(cfg.loop, store, stream=stream)
+        if cfg.calibration_file:
+            loop.load_calibration_file(cfg.calibration_file)
+        bar = _progress(cfg.duration_s, progress)
+        loop.run_lockstep(cfg.duration_s, progress=bar)
+        bar(None)
+    else:
+        loop = _run_realtime(cfg, store, stream, progress)
+    wall = time.monotonic() - wall_start
+    return build_report(loop, cfg, wall, store)
+
+
+def _run_realtime(cfg: HeadlessCfg, store: FrameStore, stream, progress: bool) -> TeleopLoop:
+    # The loop is built before anything can arrive, so the first frames it sees are the
+    # stream's first (the operator starts in the calibration pose).
+    loop = TeleopLoop(cfg.loop, store)
+    if cfg.calibration_file:
+        loop.load_calibration_file(cfg.calibration_file)
+    with ZenohIngest(store, cfg.zenoh):
+        publisher = None
+        if stream is not None:
+            publisher = ZenohPublisherThread(stream, ZenohCfg(
+                mode=cfg.zenoh.mode, listen=[], connect=list(cfg.zenoh.listen)))
+        try:
+            if publisher is not None:
+                publisher.start()
+            _wait_for(store, cfg.loop.source, cfg.wait_for_source_s)
+            bar = _progress(cfg.duration_s, progress)
+            end = cfg.duration_s
+            loop.run_realtime(lambda: loop.sim.time >= end or bar(loop.sim.time) is False)
+            bar(None)
+        finally:
+            if publisher is not None:
+                publisher.stop()
+    return loop
+
+
+def _wait_for(store: FrameStore, source: str, timeout_s: float) -> None:
+    deadline = time.monotonic() + timeout_s
+    while store.latest(source) is None:
+        if time.monotonic() > deadline:
+            seen = ", ".join(store.sources()) or "none"
+            raise ValueError(f"no frames from source {source!r} within {timeout_s:g} s "
+                             f"(sources seen: {seen}); is the streamer publishing to this "
+                             "server's zenoh endpoint?")
+        time.sleep(0.01)
+
+
+def _progress(total_s: float, enabled: bool):
+    """A tqdm bar in simulated seconds; call with None to close."""
+    from tqdm import tqdm
+
+    bar = tqdm(total=round(total_s, 1), unit="sim s", disable=not enabled, file=sys.stderr,
+               leave=False, bar_format="{l_bar}{bar}| {n:.1f}/{total:.1f} sim s [{elapsed}]")
+
+    def update(t: float | None):
+        if t is None:
+            bar.close()
+            return None
+        bar.n = round(min(t, total_s), 1)
+        bar.refresh() if int(t * 10) % 5 == 0 else None
+        return None
+
+    return update
+
+
+def _estimate(fn, window_s: float) -> float | None:
+    try:
+        return 1e3 * fn(window_s)
+    except DelayEstimationError:
+        return None
+
+
+def build_report(loop: TeleopLoop, cfg: HeadlessCfg, wall_s: float, store: FrameStore) -> dict:
+    """The report JSON of a finished run."""
+    calibrated_at = loop.calibrated_at_s
+    window = None
+    if calibrated_at is not None:
+        window = max(loop.sim.time - calibrated_at - cfg.settle_s, 1.0)
+    tuning = loop.tuning
+    motion = cfg.operator.motion
+    omega = 2 * np.pi * motion.frequency_hz
+    eta_arms = tuning.eta_by_group["arms"]
+    period = cfg.loop.policy_period_s
+    hold = float(zoh_delay(omega, tuning.omega_n, eta_arms, period, tuning.zeta))
+    exact = float(delay_exact(omega, tuning.omega_n, eta_arms, tuning.zeta))
+    half_stream = 0.5 / cfg.operator.rate_hz
+    return {
+        "e2e_latency_ms": _estimate(loop.latency.end_to_end_s, window),
+        "control_delay_ms": _estimate(loop.latency.control_delay_s, window),
+        "theory_ms": {
+            "control_delay_exact_H": 1e3 * exact,
+            "control_delay_with_hold": 1e3 * hold,
+            "e2e": 1e3 * (hold + half_stream),
+            "note": "exact -phi/omega of H(s) at the motion's frequency; plus the policy-rate "
+                    "hold with a backward-difference feedforward velocity (zoh_delay); plus half "
+                    "the stream period (the mean age of the newest sample at a tick)",
+        },
+        "tracking": loop.tracking_means(),
+        "tracking_by_link": loop.tracking_by_link(),
+        "stage_latency_ms": {k: {s: v[s] for s in ("p50", "p99", "max")}
+                             for k, v in loop.timing.summary().items()
+                             if k != "sample_to_targets"},
+        "sample_to_targets_ms": {s: loop.timing.summary()["sample_to_targets"][s]
+                                 for s in ("p50", "p99", "max")},
+        "rtf": loop.run_sim_s / max(loop.run_wall_s, 1e-9),
+        "deadline_misses": loop.deadline_misses,
+        "stalls": loop.stalls,
+        "ticks": loop.ticks,
+        "rejected": store.rejected(),
+        "policy": loop.policy.name,
+        "base_mode": loop.base_mode,
+        "source": loop.source,
+        "realtime": cfg.loop.realtime,
+        "duration_s": loop.sim.time,
+        "wall_s": wall_s,
+        "eta": tuning.eta_by_group,
+        "eta_indirect": tuning.eta_indirect,
+        "omega_n": tuning.omega_n,
+        "policy_hz": cfg.loop.policy_hz,
+        "timestep": cfg.loop.timestep,
+        "motion": motion.motion,
+        "motion_frequency_hz": motion.frequency_hz,
+        "calibrated": loop.calibration is not None,
+        "calibration_error": loop.calibration_error or None,
+        "safety_holds": loop.safety.holds,
+        "pelvis_height_min_m": loop.pelvis_height_min_m,
+        "max_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
+    }

@@ -1,0 +1,103 @@
+"""The loop's read-outs: status, tracking means, rolling latency estimates and snapshots.
+
+A mixin of TeleopLoop (see server/loop/teleop_loop.py); these run in the loop thread, at the
+end of a tick.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from controller.calibration import MappingCalibration
+from controller.errors import DelayEstimationError
+from controller.links import LINK_NAMES
+from server.loop.snapshot import Snapshot
+
+
+class LoopStatus:
+    """Status and snapshots of a TeleopLoop."""
+
+    # ------------------------------------------------------------------ estimates and state
+    def _refresh_estimates(self) -> None:
+        window = self.cfg.latency_window_s
+        for key, estimate in (("e2e_ms", self.latency.end_to_end_s),
+                              ("control_delay_ms", self.latency.control_delay_s)):
+            try:
+                self._latest_estimates[key] = 1e3 * estimate(window)
+            except DelayEstimationError:
+                self._latest_estimates[key] = None
+
+    def tracking_means(self, recent: bool = False) -> dict[str, float] | None:
+        """Mean E_pos, E_l_pos, E_l_rot over the run (or the last 5 s)."""
+        if recent:
+            if not self._recent_errors:
+                return None
+            errors = np.mean(self._recent_errors, axis=0)
+        elif self._tracking_count:
+            errors = self._tracking_sum / self._tracking_count
+        else:
+            return None
+        # The pelvis is excluded from the local means (it is their frame).
+        return {"E_pos": float(errors[0].mean()), "E_l_pos": float(errors[1, 1:].mean()),
+                "E_l_rot": float(errors[2, 1:].mean())}
+
+    def tracking_by_link(self) -> dict[str, dict[str, float]] | None:
+        if not self._tracking_count:
+            return None
+        errors = self._tracking_sum / self._tracking_count
+        return {name: {"E_pos": float(errors[0, i]), "E_l_pos": float(errors[1, i]),
+                       "E_l_rot": float(errors[2, i])} for i, name in enumerate(LINK_NAMES)}
+
+    def status(self) -> dict:
+        wall = getattr(self, "_wall_start", None)
+        rtf = None
+        if wall is not None and self.cfg.realtime:
+            rtf = self.sim.time / max((time.monotonic_ns() - wall) * 1e-9, 1e-9)
+        return {
+            "policy": self.policy.name, "base_mode": self.base_mode, "source": self.source,
+            "sources": self.known_sources(), "realtime": self.cfg.realtime,
+            "calibrated": self._mapping is not None, "calibration_name": self.calibration_name,
+            "calibration_error": self.calibration_error,
+            "calibration": (calibration_summary(self.calibration)
+                            if self.calibration is not None else None),
+            "tuning": self.tuning.as_dict(), "ticks": self.ticks,
+            "deadline_misses": self.deadline_misses, "stalls": self.stalls, "rtf": rtf,
+            "timestep": self.cfg.timestep, "policy_hz": self.cfg.policy_hz,
+            "latency": dict(self._latest_estimates), "tracking": self.tracking_means(True),
+            "holds": self.safety.holds,
+            "policy_errors": self.policy_errors, "listener_errors": self.listener_errors,
+            "last_policy_error": self.last_policy_error,
+            "last_listener_error": self.last_listener_error,
+            **{key: extra() for key, extra in self.status_extras.items()},
+        }
+
+    def _make_snapshot(self, frame, targets, torque) -> Snapshot:
+        sim = self.sim
+        positions, quats = sim.link_poses()
+        # The full status every 10 ticks, and at once after a command, so that a client reading
+        # it right after a command's answer sees what the command did.
+        fresh = self.ticks % 10 == 0 or self.ticks < 2 or self._status_dirty
+        status = self.status() if fresh else {**self._snapshot.status, "ticks": self.ticks}
+        self._status_dirty = False
+        return Snapshot(
+            tick=self.ticks, time_s=sim.time, qpos=sim.data.qpos.copy(), q=sim.q, qd=sim.qd,
+            q_target=self._q_target.copy(),
+            torque=np.zeros(29) if torque is None else torque, link_positions=positions,
+            link_quats=quats,
+            target_positions=None if targets is None else targets[0],
+            target_quats=None if targets is None else targets[1],
+            operator_positions=None if frame is None else frame.positions,
+            operator_quats=None if frame is None else frame.quats,
+            safety=self.safety.state, safety_reason=self.safety.reason, status=status)
+
+
+def calibration_summary(calibration: MappingCalibration) -> dict:
+    """Anthropometrics and scales of a calibration, for the console and API."""
+    data = calibration.to_dict()
+    keep = ("human_pelvis_height", "robot_pelvis_height", "scale", "human_arm_lengths",
+            "robot_arm_lengths", "human_shoulders", "robot_shoulders", "heading", "origin")
+    return {k: data[k] for k in keep if k in data}
+
+

@@ -1,0 +1,508 @@
+"""The real-time loop: it owns the simulation and runs mapping → policy → feedforward PD → MuJoCo.
+
+One thread runs it. Every policy tick (default 50 Hz) it drains the command queue, takes the
+active source's newest valid frame, maps it, runs the policy, installs the new joint targets, and
+steps the physics `decimation` times with the PD law (plus gravity torque where the policy asks)
+every step. Then it publishes an immutable Snapshot and hands a TickRecord to listeners.
+
+Two clocks. Real time paces ticks on absolute deadlines (`start + k·Δt`), counts ticks that end
+after their next deadline, and re-anchors after a stall longer than `max_catchup_s` (counted)
+instead of racing to catch up. Lock-step (`realtime=False`) runs on simulated time as fast as the
+CPU allows: the loop pumps its own stream (synthetic or replay) up to the tick's time through the
+same encode → decode → validate path as zenoh, so results are deterministic.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from concurrent.futures import Future
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from controller.calibration import MappingCalibration, calibrate
+from controller.errors import CalibrationError
+from controller.mapping import CartesianMapping
+from controller.quaternion import quat_from_yaw, quat_mul, quat_to_matrix, yaw_of
+from controller.tracking import link_errors
+from policies.base import Policy, PolicyInput, RobotState
+from policies.rollout import foot_contact_forces
+from server.errors import ServerError
+from server.io.frames import PoseFrame
+from server.loop import commands as cmd
+from server.loop.calibration_store import CalibrationStore
+from server.loop.command_handling import LoopCommands
+from server.loop.latency import LatencyTracker
+from server.loop.policy_registry import make_policy, policy_base_mode
+from server.loop.safety import SafetyCfg, SafetyMonitor
+from server.loop.snapshot import Snapshot
+from server.loop.status import LoopStatus
+from server.loop.tick_record import TickRecord
+from server.loop.timing import STAGES, StageTimes
+from server.loop.tuning import JointGains, Tuning, updated
+from sim import g1
+from sim.calibration_pose import robot_calibration_pose, standing_link_poses
+from sim.model import G1ModelCfg
+from sim.simulation import G1Sim
+
+
+@dataclass(kw_only=True)
+class LoopCfg:
+    """Attributes:
+    timestep: Physics step dt_sim [s]; the PD law runs every step.
+    policy_hz: Policy rate [Hz]; the decimation is 1 / (policy_hz · timestep).
+    policy: "ik", "loco-ik" or "checkpoint:PATH".
+    base_mode: Override the policy's base mode ("free", "fixed", "harness").
+    source: The operator source whose frames drive the robot.
+    omega_n, zeta: Natural frequency [rad/s] and damping ratio of the gains.
+    eta: Feedforward ratio of the directly driven joints (all groups).
+    eta_indirect: Feedforward ratio of the indirect drives (0 as in the paper).
+    gravity_compensation: Add the model's gravity torque where the policy asks for it.
+    coupling_compensation: Add the model's inertial coupling torque where the policy asks for
+        gravity compensation: (M(q) - diag(M_eff)) times the accelerations the per-joint PD law
+        commands, so each joint responds as the single-joint H(s) despite the arm's off-diagonal
+        inertia (an IK policy cannot lead its targets the way a learned policy does).
+    realtime: Pace on the wall clock; False is lock-step.
+    auto_calibrate_after_s: Calibrate this long after the source's first frame (the operator
+        starts in the calibration pose); None waits for a Calibrate command.
+    gains_file: Effective inertias M_eff per joint (`extremcontrol calibrate-impedance`); the
+        shipped ω_n = 10 calibration if None. kp = M_eff ω_n², kd = 2 ζ M_eff ω_n at any ω_n
+        (M_eff does not depend on ω_n on this model: docs/dynamics.md).
+    max_catchup_s: A real-time stall longer than this re-anchors the clock.
+    latency_window_s: Window of the rolling latency estimates [s].
+    safety: Stale-stream handling.
+    """
+
+    timestep: float = 0.001
+    policy_hz: float = 50.0
+    policy: str = "ik"
+    base_mode: str | None = None
+    source: str = "synthetic"
+    omega_n: float = 10.0
+    zeta: float = 1.0
+    eta: float = 0.9
+    eta_indirect: float = 0.0
+    gravity_compensation: bool = True
+    coupling_compensation: bool = True
+    realtime: bool = True
+    auto_calibrate_after_s: float | None = 1.0
+    gains_file: str | None = None
+    max_catchup_s: float = 0.25
+    latency_window_s: float = 10.0
+    safety: SafetyCfg = field(default_factory=SafetyCfg)
+
+    @property
+    def decimation(self) -> int:
+        return max(1, round(1.0 / (self.policy_hz * self.timestep)))
+
+    @property
+    def policy_period_s(self) -> float:
+        return self.decimation * self.timestep
+
+
+TickListener = Callable[[TickRecord], None]
+
+
+class TeleopLoop(LoopCommands, LoopStatus):
+    """Args:
+    cfg: Loop configuration.
+    store: The FrameStore that ingestion fills (zenoh) or the loop pumps (lock-step).
+    stream: Lock-step source: an object with `payloads_until(t_s)`; None in real time.
+    calibrations: Where calibrations are saved and loaded.
+    inertia: (29,) effective inertias for the gains, overriding `cfg.gains_file`.
+    """
+
+    def __init__(self, cfg: LoopCfg, store, stream=None,
+                 calibrations: CalibrationStore | None = None,
+                 inertia: np.ndarray | None = None):
+        self.cfg = cfg
+        self.store = store
+        self.stream = stream
+        self.calibrations = calibrations
+        self.commands = cmd.CommandQueue()
+        self.listeners: list[TickListener] = []
+        # Set by the runtime that owns the synthetic operator: motion name -> result dict.
+        self.motion_handler: Callable[[str], dict] | None = None
+        # Handlers that other parts (the recorder) register for their command types; they run in
+        # the loop thread like every command.
+        self.command_handlers: dict[type, Callable[[cmd.Command], dict]] = {}
+        # Set by the runtime: replay file path -> the source id its stream publishes as.
+        self.source_handler: Callable[[str], str] | None = None
+        self.replay_supported = False
+        self.recordings = None
+        # Extra status entries (e.g. "recording"), each computed when status is built.
+        self.status_extras: dict[str, Callable[[], object]] = {}
+        self.source = cfg.source
+        self.timing = StageTimes(stages=(*STAGES, "sample_to_targets"))
+        self.tuning = updated(Tuning(policy_period_s=cfg.policy_period_s), omega_n=cfg.omega_n,
+                              zeta=cfg.zeta, eta=cfg.eta, eta_indirect=cfg.eta_indirect)
+        self.safety = SafetyMonitor(cfg.safety)
+        self.calibration: MappingCalibration | None = None
+        self.calibration_name: str | None = None
+        self.calibration_error = ""
+        self._mapping: CartesianMapping | None = None
+        self._inertia = inertia
+        self.ticks = 0
+        self.calibrated_at_s: float | None = None
+        self.pelvis_height_min_m = float("inf")
+        self.deadline_misses = 0
+        self.stalls = 0
+        self.run_wall_s = 0.0
+        self.run_sim_s = 0.0
+        self._status_dirty = True
+        self.policy_errors = 0
+        self.listener_errors = 0
+        self.last_policy_error = ""
+        self.last_listener_error = ""
+        self._anchor_ns = time.monotonic_ns() if cfg.realtime else 0
+        self._build(cfg.policy)
+        self._snapshot = self._make_snapshot(None, None, None)
+
+    # ------------------------------------------------------------------ construction
+    def _build(self, policy_name: str) -> None:
+        """(Re)build the simulation and policy for `policy_name`; the robot starts standing.
+
+        Everything new is built and checked first and only then swapped in, so a policy that
+        cannot run here (wrong rate, unusable checkpoint) changes nothing. Simulated time carries
+        on across a rebuild, so the clocks that depend on it (safe hold, latency) stay valid.
+        """
+        base_mode = self.cfg.base_mode or policy_base_mode(policy_name)
+        sim = G1Sim(G1ModelCfg(base_mode=base_mode, timestep=self.cfg.timestep))
+        policy: Policy = make_policy(policy_name, sim)
+        period = getattr(policy, "required_period_s", None)
+        if period is not None and abs(period - self.cfg.policy_period_s) > 1e-3 * period:
+            raise ServerError(f"policy {policy.name} runs at {1 / period:g} Hz, not "
+                              f"{self.cfg.policy_hz:g} Hz: pass --policy-hz {1 / period:g}")
+        inertia = (self._inertia if self._inertia is not None
+                   else calibrated_inertia(self.cfg.gains_file, sim.joint_names))
+        gains = JointGains(sim.joint_names, inertia)
+        gains.own(policy.gains, policy.gain_mask)
+        gains.feedforward_mask = getattr(policy, "feedforward_mask", None)
+        kp, kd, eta = gains.compute(self.tuning)
+        if hasattr(self, "sim"):
+            sim.data.time = self.sim.data.time
+
+        self.sim, self.base_mode, self.policy, self.gains = sim, base_mode, policy, gains
+        self._kp, self._kd, self._eta = kp, kd, eta
+        self.robot_pose = robot_calibration_pose()
+        self.default_pose = sim.pose_vector(g1.STANDING_POSE)
+        self._standing_links = standing_link_poses()
+        self._last_targets = None
+        self._stand_pelvis = sim.pelvis_pose()
+        self._coupling = np.zeros((29, 29))
+        self._q_target = self.default_pose.copy()
+        self._qd_target = np.zeros(29)
+        self._gravity_mask = np.ones(29, bool)
+        arms = np.array([g1.joint_group(n) == "arms" for n in sim.joint_names])
+        self.latency = LatencyTracker(arms, tick_hz=self.cfg.policy_hz)
+        self._tracking_sum = np.zeros((3, 6))
+        self._tracking_count = 0
+        self._recent_errors: list[np.ndarray] = []
+        self._last_seq: tuple[str, int] | None = None
+        self._first_capture_ns: int | None = None
+        self._latest_estimates: dict[str, float | None] = {"e2e_ms": None,
+                                                            "control_delay_ms": None}
+        self.policy.reset(self._robot_state(), self.default_pose)
+        self._policy_name = policy_name
+
+    # ------------------------------------------------------------------ public API
+    def submit(self, command: cmd.Command) -> Future:
+        """Enqueue a command; the Future resolves when a tick has applied or refused it."""
+        return self.commands.submit(command)
+
+    @property
+    def snapshot(self) -> Snapshot:
+        return self._snapshot
+
+    def clock_ns(self) -> int:
+        """The loop's clock: monotonic ns in real time, simulated ns in lock-step."""
+        if self.cfg.realtime:
+            return time.monotonic_ns()
+        return round(self.sim.time * 1e9)
+
+    def sim_time_to_clock_ns(self, time_s: float) -> int:
+        return self._anchor_ns + round(time_s * 1e9)
+
+    def run_lockstep(self, duration_s: float, progress: Callable[[float], None] | None = None
+                     ) -> None:
+        """Run `duration_s` of simulated time as fast as possible."""
+        ticks = round(duration_s / self.cfg.policy_period_s)
+        start = time.monotonic()
+        try:
+            for k in range(ticks):
+                self.tick()
+                if progress is not None and k % 50 == 0:
+                    progress(self.sim.time)
+        finally:
+            self.run_wall_s += time.monotonic() - start
+            self.run_sim_s += ticks * self.cfg.policy_period_s
+
+    def run_realtime(self, should_stop: Callable[[], bool]) -> None:
+        """Tick on absolute deadlines until `should_stop()`."""
+        period_ns = round(self.cfg.policy_period_s * 1e9)
+        self._anchor_ns = time.monotonic_ns() - round(self.sim.time * 1e9)
+        start = time.monotonic_ns()
+        self._wall_start = start
+        sim_start = self.sim.time
+        try:
+            self._run_paced(should_stop, start, period_ns)
+        finally:
+            self.run_wall_s += (time.monotonic_ns() - self._wall_start) * 1e-9
+            self.run_sim_s += self.sim.time - sim_start
+
+    def _run_paced(self, should_stop: Callable[[], bool], start: int, period_ns: int) -> None:
+        k = 0
+        while not should_stop():
+            deadline = start + k * period_ns
+            now = time.monotonic_ns()
+            if now < deadline:
+                time.sleep((deadline - now) * 1e-9)
+            elif now - deadline > self.cfg.max_catchup_s * 1e9:
+                # A stall: re-anchor rather than replay the lost time in a burst.
+                self.stalls += 1
+                start = now - k * period_ns
+                self._anchor_ns = now - round(self.sim.time * 1e9)
+            self.tick()
+            k += 1
+            if time.monotonic_ns() > start + k * period_ns:
+                self.deadline_misses += 1
+
+    # ------------------------------------------------------------------ one tick
+    def tick(self) -> None:
+        stage = dict.fromkeys(STAGES, float("nan"))
+        t = self.sim.time
+        now_ns = self.sim_time_to_clock_ns(t) if not self.cfg.realtime else time.monotonic_ns()
+        self._apply_commands()
+        self._pump_stream(t)
+        frame = self.store.latest(self.source)
+        fresh = frame is not None and (
+            now_ns - frame.receive_ns <= self.cfg.safety.stale_after_s * 1e9)
+        if frame is not None and self._first_capture_ns is None:
+            self._first_capture_ns = frame.capture_ns
+        self._maybe_auto_calibrate(frame)
+        state = self.safety.update(t, fresh, self._mapping is not None)
+        new_frame = frame is not None and (frame.source, frame.seq) != self._last_seq
+        if new_frame:
+            self._last_seq = (frame.source, frame.seq)
+            stage["ingest_wait"] = (now_ns - frame.receive_ns) * 1e-6
+            self.timing.add("ingest_wait", now_ns - frame.receive_ns)
+
+        robot = self._robot_state()
+        targets = None
+        observation = None
+        teleoperating = state == "running" and frame is not None
+        # A balancing policy keeps running in every state, on targets that stand still; a
+        # harnessed one is simply held by the PD law.
+        balancing = self.base_mode == "free"
+        if teleoperating or balancing:
+            start = time.perf_counter_ns()
+            if teleoperating:
+                targets = self._mapping(frame.positions, frame.quats)
+                self._last_targets = targets
+                if self.stream is None and new_frame:  # zenoh: the loop sees the newest only
+                    self.latency.add_operator(frame.receive_ns * 1e-9, targets[0])
+            else:
+                policy_targets = self._standing_targets(robot, state)
+            stage["mapping"] = self._timed("mapping", start)
+            policy_targets = targets if teleoperating else policy_targets
+            start = time.perf_counter_ns()
+            try:
+                observation = self.policy.observe(PolicyInput(
+                    state=robot, target_positions=policy_targets[0],
+                    target_quats=policy_targets[1], policy_period_s=self.cfg.policy_period_s))
+                stage["observation"] = self._timed("observation", start)
+                start = time.perf_counter_ns()
+                output = self.policy.act(observation)
+                stage["policy"] = self._timed("policy", start)
+            except Exception as exc:  # noqa: BLE001 - a policy failure must not stop the robot
+                output = self._policy_failed(exc, robot)
+            start = time.perf_counter_ns()
+            if output is not None:
+                self._install(output.joint_targets, output.harness_target,
+                              output.gravity_compensation)
+            else:  # keep the targets in force, without feedforward, for this tick
+                self._qd_target = np.zeros(29)
+            first_torque = self._physics_step()
+            stage["pd_apply"] = self._timed("pd_apply", start)
+            if output is not None:  # sample in hand to new targets, without waiting for the tick
+                self.timing.add("sample_to_targets", round(1e6 * sum(
+                    stage[s] for s in ("mapping", "observation", "policy", "pd_apply"))))
+            steps_left = self.cfg.decimation - 1
+        else:
+            self._install_safe(state, t)
+            first_torque = None
+            steps_left = self.cfg.decimation
+        torque = first_torque
+        for _ in range(steps_left):
+            torque = self._physics_step()
+
+        errors = None
+        if targets is not None:
+            errors = np.stack(link_errors(robot.link_positions, robot.link_quats, *targets))
+            self._tracking_sum += errors
+            self._tracking_count += 1
+            self._recent_errors.append(errors)
+            del self._recent_errors[:-250]
+        self.pelvis_height_min_m = min(self.pelvis_height_min_m,
+                                       float(self.sim.pelvis_pose()[0][2]))
+        # Robot state and the target it was given, both stamped at the start of the tick.
+        self.latency.add_robot(now_ns * 1e-9, robot.link_positions, self._q_target, robot.q)
+        self.ticks += 1
+        record = TickRecord(
+            tick=self.ticks, time_s=t, wall_ns=now_ns, frame=frame if new_frame else None,
+            target_positions=None if targets is None else targets[0],
+            target_quats=None if targets is None else targets[1],
+            observation=observation if isinstance(observation, np.ndarray) else None,
+            action=self._q_target.copy(), target_velocity=self._qd_target.copy(), q=robot.q,
+            qd=robot.qd, torque=np.zeros(29) if torque is None else torque, kp=self._kp,
+            kd=self._kd, eta=self._eta, link_positions=robot.link_positions,
+            link_quats=robot.link_quats, pelvis_linear_velocity=robot.pelvis_linear_velocity,
+            pelvis_angular_velocity=robot.pelvis_angular_velocity, stage_ms=stage, errors=errors,
+            safety=state, foot_forces=robot.foot_forces)
+        for listener in self.listeners:
+            try:
+                listener(record)
+            except Exception as exc:  # noqa: BLE001 - a recorder or publisher must not stop us
+                self.listener_errors += 1
+                self.last_listener_error = f"{type(listener).__name__}: {exc}"
+        if self.ticks % 100 == 0:
+            self._refresh_estimates()
+        self._snapshot = self._make_snapshot(frame, targets, torque)
+
+    def _policy_failed(self, exc: Exception, robot: RobotState) -> None:
+        """Count a policy that raised, keep the targets in force, and restart the policy from
+        the robot's state (an IK that diverged starts again from where the robot is)."""
+        self.policy_errors += 1
+        self.last_policy_error = f"{self.policy.name}: {type(exc).__name__}: {exc}"
+        try:
+            self.policy.reset(robot, self.default_pose)
+        except Exception:  # noqa: BLE001
+            pass
+        return None
+
+    def _timed(self, stage: str, start_ns: int) -> float:
+        elapsed = time.perf_counter_ns() - start_ns
+        self.timing.add(stage, elapsed)
+        return elapsed * 1e-6
+
+    def _pump_stream(self, t: float) -> None:
+        """Lock-step: feed the stream's messages up to time t through the normal decode path."""
+        if self.stream is None:
+            return
+        for capture_ns, payload in self.stream.payloads_until(t):
+            # The stream's clock starts with the simulation; in real time it is anchored too.
+            receive_ns = self.sim_time_to_clock_ns(capture_ns * 1e-9)
+            frame = self.store.receive(payload, receive_ns=receive_ns)
+            if frame is not None and frame.source == self.source and self._mapping is not None:
+                self.latency.add_operator(receive_ns * 1e-9,
+                                          self._mapping(frame.positions, frame.quats)[0])
+
+    def _maybe_auto_calibrate(self, frame: PoseFrame | None) -> None:
+        after = self.cfg.auto_calibrate_after_s
+        if (after is None or self.calibration is not None or frame is None
+                or self._first_capture_ns is None):
+            return
+        if (frame.capture_ns - self._first_capture_ns) * 1e-9 < after:
+            return
+        try:
+            self._set_calibration(calibrate(frame.positions, frame.quats, self.robot_pose), None)
+        except CalibrationError as exc:
+            self.calibration_error = str(exc)
+            self._first_capture_ns = frame.capture_ns  # try again `after` seconds later
+
+    # ------------------------------------------------------------------ targets and physics
+    def _install(self, joint_targets: np.ndarray, harness, gravity_mask) -> None:
+        previous = self._q_target
+        self._q_target = np.asarray(joint_targets, float).copy()
+        # Backward difference of consecutive targets over the policy period (it lags ~Δt/2).
+        self._qd_target = (self._q_target - previous) / self.cfg.policy_period_s
+        if harness is not None and self.base_mode == "harness":
+            self.sim.set_harness_target(*harness)
+        self._gravity_mask = (np.ones(29, bool) if gravity_mask is None
+                              else np.asarray(gravity_mask, bool))
+        self._kd_scale = 1.0
+        if self.cfg.coupling_compensation:
+            # Off-diagonal inertia among the compensated joints, refreshed once per tick.
+            mask = self._gravity_mask
+            coupling = self.sim.actuated_mass_matrix() - np.diag(self.gains.inertia)
+            coupling[~mask, :] = 0.0
+            coupling[:, ~mask] = 0.0
+            self._coupling = coupling / self.gains.inertia[None, :]
+
+    def _install_safe(self, state: str, t: float) -> None:
+        self._qd_target = np.zeros(29)
+        self._kd_scale = 1.0
+        self._coupling[:] = 0.0
+        if state == "waiting":
+            self._q_target = self.default_pose.copy()
+            if self.base_mode == "harness":
+                self.sim.set_harness_target(*self._stand_pelvis)
+        elif state == "damped":
+            if not hasattr(self, "_frozen") or self._frozen is None:
+                self._frozen = self._q_target.copy()
+            blend = self.safety.damped_blend(t)
+            self._q_target = (1 - blend) * self._frozen + blend * self.default_pose
+            self._kd_scale = self.cfg.safety.damping_scale
+            return
+        self._frozen = None
+
+    def _standing_targets(self, robot: RobotState, state: str) -> tuple[np.ndarray, np.ndarray]:
+        """Link targets for a balancing policy when nobody teleoperates: hold the last targets
+        while the stream is briefly stale, else stand where the robot is (the standing pose's
+        links at the robot's pelvis position and heading)."""
+        last = getattr(self, "_last_targets", None)
+        if state == "hold" and last is not None:
+            return last
+        positions, quats = self._standing_links
+        yaw = float(yaw_of(robot.pelvis_quat))
+        heading = quat_from_yaw(yaw)
+        rot = quat_to_matrix(heading)
+        origin = np.array([robot.pelvis_position[0], robot.pelvis_position[1], 0.0])
+        return origin + positions @ rot.T, quat_mul(heading, quats)
+
+    def _physics_step(self) -> np.ndarray:
+        """One physics step under the PD law τ = kp(q_t − q) − kd q̇ + η kd q̇_t, plus the
+        model-based torques the policy asked for, clipped to the effort limits."""
+        sim = self.sim
+        data = sim.data
+        kd = self._kd * self._kd_scale
+        eta = self._eta if self.safety.state == "running" else 0.0
+        pd = (self._kp * (self._q_target - data.qpos[sim.qpos_address])
+              - kd * (data.qvel[sim.dof_address] - eta * self._qd_target))
+        torque = pd
+        if self.cfg.gravity_compensation:
+            torque = torque + self._gravity_mask * sim.gravity_torque()
+        if self.cfg.coupling_compensation:
+            # (M - diag M_eff) @ (pd / M_eff): the coupling torque of the commanded accelerations.
+            torque = torque + self._coupling @ pd
+        np.clip(torque, -sim.effort_limit, sim.effort_limit, out=torque)
+        sim.step(torque)
+        return torque
+
+    def _robot_state(self) -> RobotState:
+        sim = self.sim
+        pelvis_position, pelvis_quat = sim.pelvis_pose()
+        linear, angular = sim.pelvis_velocity()
+        positions, quats = sim.link_poses()
+        return RobotState(time_s=sim.time, q=sim.q, qd=sim.qd, pelvis_position=pelvis_position,
+                          pelvis_quat=pelvis_quat, pelvis_linear_velocity=linear,
+                          pelvis_angular_velocity=angular, link_positions=positions,
+                          link_quats=quats, foot_forces=foot_contact_forces(sim))
+
+_INERTIA_CACHE: dict[str | None, np.ndarray] = {}
+
+
+def calibrated_inertia(path: str | None, joint_names) -> np.ndarray:
+    """(29,) M_eff from a gains file (the shipped one if None), in `joint_names` order."""
+    from sim.impedance_gains import load_gains
+
+    if path not in _INERTIA_CACHE:
+        _INERTIA_CACHE[path] = load_gains(path).m_eff(list(joint_names))
+    return _INERTIA_CACHE[path].copy()
+
+
+def standing_inertia() -> np.ndarray:
+    """Mass-matrix diagonal of the fixed-base G1 in the standing pose (the uncalibrated M)."""
+    sim = G1Sim(G1ModelCfg(base_mode="fixed", floor=False))
+    return sim.joint_inertia_diagonal()
