@@ -31,7 +31,7 @@ from controller.links import (
     TORSO,
 )
 from controller.mapping import CartesianMapping, map_reference, torso_quat_from_headset
-from controller.pd import FeedforwardPD, default_eta, pd_torque, target_velocity
+from controller.pd import default_eta, pd_torque, target_velocity
 from controller.pose_check import calibration_frame, check_calibration_pose
 from controller.quaternion import (
     matrix_to_quat,
@@ -122,7 +122,6 @@ __all__ = [
     # pd and gains
     "pd_torque",
     "target_velocity",
-    "FeedforwardPD",
     "default_eta",
     "gains_from_impedance",
     "effective_inertia_from_period",

@@ -30,13 +30,6 @@ from policies.observation import (
     student_layout,
     teacher_layout,
 )
-from policies.rollout import (
-    RolloutCfg,
-    RolloutResult,
-    foot_contact_forces,
-    robot_state,
-    run_rollout,
-)
 
 __all__ = [
     "ArmIK",
@@ -64,18 +57,13 @@ __all__ = [
     "PolicyInput",
     "PolicyOutput",
     "RobotState",
-    "RolloutCfg",
-    "RolloutResult",
     "contact_force_share",
     "contact_probability",
     "export_checkpoint",
-    "foot_contact_forces",
     "holosoma_model_path",
     "load_checkpoint",
     "measured_force_share",
     "observation_terms",
-    "robot_state",
-    "run_rollout",
     "student_layout",
     "teacher_layout",
 ]

@@ -10,9 +10,12 @@ from __future__ import annotations
 
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from sim.simulation import G1Sim
 
 
 @dataclass(frozen=True)
@@ -42,6 +45,21 @@ class RobotState:
     link_positions: np.ndarray
     link_quats: np.ndarray
     foot_forces: np.ndarray = field(default_factory=lambda: np.zeros(2))
+
+    @classmethod
+    def from_sim(cls, sim: G1Sim) -> RobotState:
+        """What the robot measures now, read from the simulator `sim` (arrays are copies).
+
+        The one readout of the robot's state: the server's loop builds every tick's state with
+        it, and so does anything else that feeds a policy from a `G1Sim`.
+        """
+        pelvis_position, pelvis_quat = sim.pelvis_pose()
+        linear, angular = sim.pelvis_velocity()
+        positions, quats = sim.link_poses()
+        return cls(time_s=sim.time, q=sim.q, qd=sim.qd, pelvis_position=pelvis_position,
+                   pelvis_quat=pelvis_quat, pelvis_linear_velocity=linear,
+                   pelvis_angular_velocity=angular, link_positions=positions, link_quats=quats,
+                   foot_forces=sim.foot_contact_forces())
 
 
 @dataclass(frozen=True)

@@ -126,6 +126,8 @@ class G1Sim:
         """
         if not self.has_free_joint:
             return np.zeros(3), np.zeros(3)
+        # Set in __init__ whenever the base is not fixed.
+        assert self._free_dof is not None
         v = self.data.qvel[self._free_dof:self._free_dof + 6]
         return v[:3].copy(), v[3:].copy()
 
@@ -133,6 +135,25 @@ class G1Sim:
         """The six tracked links (pelvis, torso, hands, feet): positions (6, 3), quats (6, 4)."""
         ids = self.tracked_body_ids
         return self.data.xpos[ids].copy(), self.data.xquat[ids].copy()
+
+    def foot_contact_forces(self) -> np.ndarray:
+        """(2,) normal contact force between the floor and the left / right foot in [N].
+
+        Sums the normal component of every active contact between the world body (the floor)
+        and each ankle-roll link; zero when the foot is in the air or the model has no floor.
+        """
+        model, data = self.model, self.data
+        out = np.zeros(2)
+        if data.ncon == 0:
+            return out
+        bodies = model.geom_bodyid[data.contact.geom[: data.ncon]]  # (ncon, 2)
+        on_floor = (bodies == 0).any(axis=1)  # body 0 is the world (the floor)
+        wrench = np.zeros(6)  # contact frame: normal force first
+        for k, foot in enumerate(self.tracked_body_ids[4:6]):
+            for i in np.flatnonzero(on_floor & (bodies == foot).any(axis=1)):
+                mujoco.mj_contactForce(model, data, int(i), wrench)
+                out[k] += wrench[0]
+        return out
 
     # ----------------------------------------------------------------------------- stepping
     def step(self, torque: np.ndarray) -> None:

@@ -24,10 +24,10 @@ import numpy as np
 from controller.calibration import MappingCalibration, calibrate
 from controller.errors import CalibrationError
 from controller.mapping import CartesianMapping
+from controller.pd import pd_torque, target_velocity
 from controller.quaternion import quat_from_yaw, quat_mul, quat_to_matrix, yaw_of
 from controller.tracking import link_errors
 from policies.base import Policy, PolicyInput, RobotState
-from policies.rollout import foot_contact_forces
 from server.errors import ServerError
 from server.io.frames import PoseFrame
 from server.loop import commands as cmd
@@ -49,29 +49,35 @@ from sim.simulation import G1Sim
 
 @dataclass(kw_only=True)
 class LoopCfg:
-    """Attributes:
-    timestep: Physics step dt_sim [s]; the PD law runs every step.
-    policy_hz: Policy rate [Hz]; the decimation is 1 / (policy_hz · timestep).
-    policy: "ik", "loco-ik" or "checkpoint:PATH".
-    base_mode: Override the policy's base mode ("free", "fixed", "harness").
-    source: The operator source whose frames drive the robot.
-    omega_n, zeta: Natural frequency [rad/s] and damping ratio of the gains.
-    eta: Feedforward ratio of the directly driven joints (all groups).
-    eta_indirect: Feedforward ratio of the indirect drives (0 as in the paper).
-    gravity_compensation: Add the model's gravity torque where the policy asks for it.
-    coupling_compensation: Add the model's inertial coupling torque where the policy asks for
-        gravity compensation: (M(q) - diag(M_eff)) times the accelerations the per-joint PD law
-        commands, so each joint responds as the single-joint H(s) despite the arm's off-diagonal
-        inertia (an IK policy cannot lead its targets the way a learned policy does).
-    realtime: Pace on the wall clock; False is lock-step.
-    auto_calibrate_after_s: Calibrate this long after the source's first frame (the operator
-        starts in the calibration pose); None waits for a Calibrate command.
-    gains_file: Effective inertias M_eff per joint (`extremcontrol calibrate-impedance`); the
-        shipped ω_n = 10 calibration if None. kp = M_eff ω_n², kd = 2 ζ M_eff ω_n at any ω_n
-        (M_eff does not depend on ω_n on this model: docs/dynamics.md).
-    max_catchup_s: A real-time stall longer than this re-anchors the clock.
-    latency_window_s: Window of the rolling latency estimates [s].
-    safety: Stale-stream handling.
+    """The loop: physics and policy rates, the policy, the source, gains and feedforward.
+
+    Attributes:
+        timestep: Physics step dt_sim [s]; the PD law runs every step.
+        policy_hz: Policy rate [Hz]; the decimation is 1 / (policy_hz · timestep).
+        policy: The policy, by its registered name (policies/registry.py): "ik", "loco-ik" or
+            "checkpoint:PATH".
+        base_mode: Override the policy's base mode ("free", "fixed", "harness").
+        source: The operator source whose frames drive the robot (server/operators/registry.py):
+            "synthetic", "replay:FILE" or the id of a source published over zenoh.
+        omega_n: Natural frequency of the gains [rad/s].
+        zeta: Damping ratio of the gains.
+        eta: Feedforward ratio of the directly driven joints (all groups).
+        eta_indirect: Feedforward ratio of the indirect drives (0 as in the paper).
+        gravity_compensation: Add the model's gravity torque where the policy asks for it.
+        coupling_compensation: Add the model's inertial coupling torque where the policy asks
+            for gravity compensation: (M(q) - diag(M_eff)) times the accelerations the per-joint
+            PD law commands, so each joint responds as the single-joint H(s) despite the arm's
+            off-diagonal inertia (an IK policy cannot lead its targets the way a learned policy
+            does).
+        realtime: Pace on the wall clock; False is lock-step.
+        auto_calibrate_after_s: Calibrate this long after the source's first frame [s] (the
+            operator starts in the calibration pose); None waits for a Calibrate command.
+        gains_file: Effective inertias M_eff per joint (`extremcontrol calibrate-impedance`);
+            the shipped ω_n = 10 calibration if None. kp = M_eff ω_n², kd = 2 ζ M_eff ω_n at
+            any ω_n (M_eff does not depend on ω_n on this model: docs/dynamics.md).
+        max_catchup_s: A real-time stall longer than this re-anchors the clock [s].
+        latency_window_s: Window of the rolling latency estimates [s].
+        safety: Stale-stream handling.
     """
 
     timestep: float = 0.001
@@ -191,6 +197,8 @@ class TeleopLoop(LoopCommands, LoopStatus):
         self._last_targets = None
         self._stand_pelvis = sim.pelvis_pose()
         self._coupling = np.zeros((29, 29))
+        self._kd_scale = 1.0
+        self._frozen: np.ndarray | None = None
         self._q_target = self.default_pose.copy()
         self._qd_target = np.zeros(29)
         self._gravity_mask = np.ones(29, bool)
@@ -416,7 +424,7 @@ class TeleopLoop(LoopCommands, LoopStatus):
         previous = self._q_target
         self._q_target = np.asarray(joint_targets, float).copy()
         # Backward difference of consecutive targets over the policy period (it lags ~Δt/2).
-        self._qd_target = (self._q_target - previous) / self.cfg.policy_period_s
+        self._qd_target = target_velocity(self._q_target, previous, self.cfg.policy_period_s)
         if harness is not None and self.base_mode == "harness":
             self.sim.set_harness_target(*harness)
         self._gravity_mask = (np.ones(29, bool) if gravity_mask is None
@@ -439,7 +447,7 @@ class TeleopLoop(LoopCommands, LoopStatus):
             if self.base_mode == "harness":
                 self.sim.set_harness_target(*self._stand_pelvis)
         elif state == "damped":
-            if not hasattr(self, "_frozen") or self._frozen is None:
+            if self._frozen is None:
                 self._frozen = self._q_target.copy()
             blend = self.safety.damped_blend(t)
             self._q_target = (1 - blend) * self._frozen + blend * self.default_pose
@@ -462,33 +470,49 @@ class TeleopLoop(LoopCommands, LoopStatus):
         return origin + positions @ rot.T, quat_mul(heading, quats)
 
     def _physics_step(self) -> np.ndarray:
-        """One physics step under the PD law τ = kp(q_t − q) − kd q̇ + η kd q̇_t, plus the
-        model-based torques the policy asked for, clipped to the effort limits."""
+        """One physics step under the PD law τ = kp(q_t − q) − kd q̇ + η kd q̇_t
+        (`controller.pd.pd_torque`), plus the model-based torques the policy asked for, clipped
+        to the effort limits; returns the (29,) torque applied [N m]."""
         sim = self.sim
-        data = sim.data
+        # The safe states damp harder and drop the feedforward: their targets do not move with
+        # the operator.
         kd = self._kd * self._kd_scale
         eta = self._eta if self.safety.state == "running" else 0.0
-        pd = (self._kp * (self._q_target - data.qpos[sim.qpos_address])
-              - kd * (data.qvel[sim.dof_address] - eta * self._qd_target))
-        torque = pd
-        if self.cfg.gravity_compensation:
-            torque = torque + self._gravity_mask * sim.gravity_torque()
-        if self.cfg.coupling_compensation:
-            # (M - diag M_eff) @ (pd / M_eff): the coupling torque of the commanded accelerations.
-            torque = torque + self._coupling @ pd
-        np.clip(torque, -sim.effort_limit, sim.effort_limit, out=torque)
+        bias = (self._gravity_mask * sim.gravity_torque() if self.cfg.gravity_compensation
+                else None)
+        # (M - diag M_eff) @ (pd / M_eff): the coupling torque of the commanded accelerations.
+        coupling = self._coupling if self.cfg.coupling_compensation else None
+        torque = pd_torque(sim.q, sim.qd, self._q_target, self._qd_target, self._kp, kd, eta,
+                           sim.effort_limit, bias=bias, coupling=coupling)
         sim.step(torque)
         return torque
 
     def _robot_state(self) -> RobotState:
-        sim = self.sim
-        pelvis_position, pelvis_quat = sim.pelvis_pose()
-        linear, angular = sim.pelvis_velocity()
-        positions, quats = sim.link_poses()
-        return RobotState(time_s=sim.time, q=sim.q, qd=sim.qd, pelvis_position=pelvis_position,
-                          pelvis_quat=pelvis_quat, pelvis_linear_velocity=linear,
-                          pelvis_angular_velocity=angular, link_positions=positions,
-                          link_quats=quats, foot_forces=foot_contact_forces(sim))
+        return RobotState.from_sim(self.sim)
+
+    def use_policy(self, policy: Policy) -> None:
+        """Drive the robot with `policy`, built by the caller (e.g. `loco-ik` on another
+        locomotion network), instead of the one `cfg.policy` named; its gains, gain mask and
+        feedforward mask take effect as for a policy the loop built. A later SetPolicy command
+        rebuilds from the name as usual.
+
+        Raises:
+            ServerError: Its joint order, base mode or rate does not fit this loop.
+        """
+        if tuple(policy.joint_names) != tuple(self.sim.joint_names):
+            raise ServerError("the policy's joint order differs from the simulator's")
+        if policy.base_mode != self.base_mode:
+            raise ServerError(f"policy {policy.name} needs base mode {policy.base_mode!r}; "
+                              f"this loop runs {self.base_mode!r}")
+        period = policy.policy_period_s
+        if abs(period - self.cfg.policy_period_s) > 1e-3 * period:
+            raise ServerError(f"policy {policy.name} runs at {1 / period:g} Hz, not "
+                              f"{self.cfg.policy_hz:g} Hz")
+        self.gains.own(policy.gains, policy.gain_mask)
+        self.gains.feedforward_mask = getattr(policy, "feedforward_mask", None)
+        self._kp, self._kd, self._eta = self.gains.compute(self.tuning)
+        self.policy = policy
+        self.policy.reset(self._robot_state(), self.default_pose)
 
 _INERTIA_CACHE: dict[str | None, np.ndarray] = {}
 
@@ -501,8 +525,3 @@ def calibrated_inertia(path: str | None, joint_names) -> np.ndarray:
         _INERTIA_CACHE[path] = load_gains(path).m_eff(list(joint_names))
     return _INERTIA_CACHE[path].copy()
 
-
-def standing_inertia() -> np.ndarray:
-    """Mass-matrix diagonal of the fixed-base G1 in the standing pose (the uncalibrated M)."""
-    sim = G1Sim(G1ModelCfg(base_mode="fixed", floor=False))
-    return sim.joint_inertia_diagonal()

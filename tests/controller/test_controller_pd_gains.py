@@ -1,10 +1,9 @@
-"""PD law with velocity feedforward, the stateful helper, and gains from impedance."""
+"""PD law with velocity feedforward (and its bias and coupling torques), gains from impedance."""
 
 import numpy as np
 import pytest
 
 from controller import (
-    FeedforwardPD,
     ParameterError,
     damping_ratio,
     default_eta,
@@ -58,31 +57,33 @@ def test_target_velocity():
         target_velocity([0.0], [0.0], 0.0)
 
 
-def test_feedforward_pd_backward_difference():
-    pd = FeedforwardPD(KP, KD, eta=[0.9, 0.9, 0.0], effort_limit=LIMIT)
-    with pytest.raises(ParameterError):
-        pd.torque(np.zeros(3), np.zeros(3))
-    pd.set_target([0.1, 0.2, 0.3], period_s=0.02)
-    np.testing.assert_array_equal(pd.qd_target, 0.0)  # first target: no history
-    pd.set_target([0.12, 0.1, 0.3], period_s=0.02)
-    np.testing.assert_allclose(pd.qd_target, [1.0, -5.0, 0.0])
-    q, qd = np.array([0.1, 0.1, 0.2]), np.array([0.5, 0.0, -1.0])
-    # tau = kp (qt - q) - kd qd + eta kd qdt, written out per joint.
-    expected = [100 * 0.02 - 10 * 0.5 + 0.9 * 10 * 1.0, 0 - 0 + 0.9 * 4 * -5.0, 5.0]
-    np.testing.assert_allclose(pd.torque(q, qd), expected)
-    pd.reset()
-    pd.set_target([0.5, 0.5, 0.5], period_s=0.02)
-    np.testing.assert_array_equal(pd.qd_target, 0.0)
+def test_bias_is_added_before_the_clip():
+    # pd = 100 * 0.2 = 20; 20 + 10 = 30 is clipped to 25; 20 - 30 = -10 is not.
+    assert np.isclose(pd_torque(0.0, 0.0, 0.2, 0.0, 100.0, 1.0, 0.0, 25.0, bias=10.0), 25.0)
+    assert np.isclose(pd_torque(0.0, 0.0, 0.2, 0.0, 100.0, 1.0, 0.0, 25.0, bias=-30.0), -10.0)
 
 
-def test_feedforward_pd_validation():
-    with pytest.raises(ParameterError):
-        FeedforwardPD(KP, KD, eta=1.5, effort_limit=LIMIT)
-    with pytest.raises(ParameterError):
-        FeedforwardPD(-KP, KD, eta=0.5, effort_limit=LIMIT)
-    pd = FeedforwardPD(KP, KD, eta=0.5, effort_limit=np.inf)
-    pd.set_eta([0.0, 0.5, 1.0])
-    np.testing.assert_array_equal(pd.eta, [0.0, 0.5, 1.0])
+def test_coupling_acts_on_the_unclipped_pd_term():
+    # Two joints, pd = [100 * 0.5, 40 * 0.1] = [50, 4]: joint 0's PD term alone exceeds its limit
+    # of 25, yet the coupling into joint 1 sees all of it: 4 + 0.1 * 50 = 9.
+    coupling = np.array([[0.0, 0.2], [0.1, 0.0]])
+    tau = pd_torque(np.zeros(2), np.zeros(2), [0.5, 0.1], np.zeros(2), KP[:2], KD[:2], 0.9,
+                    LIMIT[:2], coupling=coupling)
+    np.testing.assert_allclose(tau, [25.0, 9.0])
+    # With a bias too: joint 1 gets 4 + 0.1 * 50 + 2 = 11 (the bias is not coupled).
+    tau = pd_torque(np.zeros(2), np.zeros(2), [0.5, 0.1], np.zeros(2), KP[:2], KD[:2], 0.9,
+                    LIMIT[:2], bias=[0.0, 2.0], coupling=coupling)
+    np.testing.assert_allclose(tau, [25.0, 11.0])
+
+
+def test_coupling_on_batches_matches_one_robot_at_a_time():
+    rng = np.random.default_rng(1)
+    q, qd, qt, qdt = rng.normal(size=(4, 5, 3))
+    coupling = rng.normal(size=(3, 3))
+    batch = pd_torque(q, qd, qt, qdt, KP, KD, 0.9, LIMIT, coupling=coupling)
+    single = [pd_torque(*x, KP, KD, 0.9, LIMIT, coupling=coupling)
+              for x in zip(q, qd, qt, qdt, strict=True)]
+    np.testing.assert_allclose(batch, single)
 
 
 def test_default_eta():

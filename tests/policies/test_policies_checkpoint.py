@@ -22,7 +22,10 @@ from policies.checkpoint import (  # noqa: E402
 )
 from policies.errors import CheckpointError  # noqa: E402
 from policies.observation import student_layout  # noqa: E402
-from policies.rollout import RolloutCfg, run_rollout  # noqa: E402
+from server.io.ingest import FrameStore  # noqa: E402
+from server.loop.teleop_loop import LoopCfg, TeleopLoop  # noqa: E402
+from server.operators.streams import SyntheticStream  # noqa: E402
+from server.operators.synthetic_operator import MotionCfg, SyntheticOperator  # noqa: E402
 from sim import G1ModelCfg, G1Sim, g1  # noqa: E402
 
 pytestmark = pytest.mark.filterwarnings("ignore::DeprecationWarning")
@@ -74,25 +77,28 @@ def test_the_policy_runs_in_the_loop_at_its_rate_with_its_gains(tmp_path, sim, m
     assert policy.policy_period_s == pytest.approx(0.02)
     np.testing.assert_allclose(policy.gains[0], 60.0)
     assert not policy.feedforward_mask.any()  # trained without velocity feedforward
-    sim.reset("stand")
-    pelvis = sim.pelvis_pose()
-    still = (np.tile(pelvis[0], (6, 1)), np.tile(pelvis[1], (6, 1)))
-    result = run_rollout(sim, policy, lambda t: still, RolloutCfg(duration_s=0.5))
-    assert len(result.time_s) == 25  # 50 Hz for 0.5 s on 5 ms physics
-    # Each tick's targets are default + 0.25 * the module's action on that tick's observation.
-    obs = policy.observe(_input(sim, still))
-    action = mlp(torch.from_numpy(obs[None])).detach().numpy()[0]
-    out = policy.act(obs)
-    np.testing.assert_allclose(out.joint_targets, np.array(metadata.default_pose) + 0.25 * action,
-                               rtol=1e-5, atol=1e-6)
-
-
-def _input(sim, targets):
-    from policies.base import PolicyInput
-    from policies.rollout import robot_state
-
-    return PolicyInput(state=robot_state(sim), target_positions=targets[0],
-                       target_quats=targets[1], policy_period_s=0.02)
+    # The server's loop on 5 ms physics, the synthetic operator holding the calibration pose and
+    # calibrated on its first frame, so the policy runs from the first tick.
+    stream = SyntheticStream(SyntheticOperator(motion=MotionCfg(motion="calibration")))
+    cfg = LoopCfg(realtime=False, policy=f"checkpoint:{policy.checkpoint.path}", timestep=0.005,
+                  auto_calibrate_after_s=0.0)
+    loop = TeleopLoop(cfg, FrameStore(), stream=stream)
+    records = []
+    loop.listeners.append(records.append)
+    loop.run_lockstep(0.5)
+    ran = [r for r in records if r.observation is not None]
+    assert len(ran) == 25  # 50 Hz for 0.5 s on 5 ms physics, every tick
+    # Each tick's targets are default + 0.25 * the module's action on that tick's observation,
+    # under the checkpoint's own gains and no feedforward.
+    for record in ran:
+        obs = torch.from_numpy(record.observation.astype(np.float32)[None])
+        action = mlp(obs).detach().numpy()[0]
+        np.testing.assert_allclose(record.action,
+                                   np.array(metadata.default_pose) + 0.25 * action,
+                                   rtol=1e-5, atol=1e-6)
+        np.testing.assert_allclose(record.kp, 60.0)
+        np.testing.assert_allclose(record.kd, 3.0)
+        np.testing.assert_array_equal(record.eta, 0.0)
 
 
 def test_a_checkpoint_with_a_wrong_joint_order_is_refused(tmp_path, sim, mlp, metadata):

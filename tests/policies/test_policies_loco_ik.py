@@ -1,14 +1,13 @@
 """`loco-ik` in free base: the holosoma net on legs and waist, arm IK on the mapped hands.
 
-Headless, lock-step (`policies.rollout`), the synthetic operator mapped through the Cartesian
-mapping calibrated on the G1's calibration pose. Thresholds are the issue's (the paper's robot
-reached E_pos 0.07-0.34 m). Errors are computed with `controller.tracking_errors`, which is
-tested against its definition in tests/controller.
+Headless, through the server's own loop in lock-step (`server.bench.loco_ik.run_motion`: the
+synthetic operator streamed into `TeleopLoop`, which calibrates the Cartesian mapping on the G1's
+calibration pose and teleoperates with the product's gains and compensation). Thresholds are the
+issue's (the paper's robot reached E_pos 0.07-0.34 m). Errors are computed with
+`controller.tracking_errors`, which is tested against its definition in tests/controller.
 """
 
 from __future__ import annotations
-
-import time
 
 import mujoco
 import numpy as np
@@ -16,14 +15,13 @@ import pytest
 
 pytest.importorskip("holosoma_inference")
 
-from controller import CartesianMapping, calibrate, tracking_errors  # noqa: E402
 from policies.arm_ik import ArmIK  # noqa: E402
-from policies.base import PolicyInput  # noqa: E402
+from policies.base import PolicyInput, RobotState  # noqa: E402
 from policies.loco_ik import LocoIKPolicy  # noqa: E402
-from policies.rollout import RolloutCfg, robot_state, run_rollout  # noqa: E402
-from server.bench.loco_ik import support_switches  # noqa: E402
-from server.operators.synthetic_operator import HumanBody, MotionCfg, SyntheticOperator  # noqa: E402
-from sim import G1ModelCfg, G1Sim, build_g1_model, g1, robot_calibration_pose  # noqa: E402
+from server.bench.loco_ik import run_motion, support_switches  # noqa: E402
+from server.io.ingest import FrameStore  # noqa: E402
+from server.loop.teleop_loop import LoopCfg, TeleopLoop  # noqa: E402
+from sim import G1ModelCfg, G1Sim, build_g1_model, g1  # noqa: E402
 
 
 @pytest.fixture(scope="module")
@@ -31,21 +29,10 @@ def ik_model():
     return build_g1_model(G1ModelCfg(base_mode="free", floor=False))
 
 
-def run_motion(motion: str, duration_s: float, timestep: float = 0.005):
-    sim = G1Sim(G1ModelCfg(base_mode="free", timestep=timestep))
-    operator = SyntheticOperator(HumanBody(), MotionCfg(motion=motion))
-    mapping = CartesianMapping(calibrate(*operator.link_poses(0.0), robot_calibration_pose()))
-    policy = LocoIKPolicy(sim.joint_names)
-    start = time.perf_counter()
-    result = run_rollout(sim, policy, lambda t: mapping(*operator.link_poses(t)),
-                         RolloutCfg(duration_s=duration_s))
-    print(f"{motion}: {duration_s} s simulated in {time.perf_counter() - start:.1f} s")
+def run(motion: str, duration_s: float):
+    result = run_motion(motion, duration_s, timestep=0.005)
+    print(f"{motion}: {result.simulated_s} s simulated in {result.wall_s:.1f} s")
     return result
-
-
-def errors(result, links):
-    return tracking_errors(result.link_positions, result.link_quats, result.target_positions,
-                           result.target_quats, links=links)
 
 
 def test_arm_ik_reaches_poses_of_the_arm_itself(ik_model):
@@ -80,17 +67,18 @@ def test_it_carries_the_networks_gains_and_masks():
     np.testing.assert_array_equal(policy.gain_mask, ~arms)
     np.testing.assert_allclose(policy.gains[0][~arms], policy.net.kp[~arms[policy._perm]])
     np.testing.assert_array_equal(policy.feedforward_mask, arms)  # eta on the arms only
-    policy.reset(robot_state(sim), sim.q)
+    policy.reset(RobotState.from_sim(sim), sim.q)
     p, q = sim.link_poses()
-    out = policy.act(policy.observe(PolicyInput(state=robot_state(sim), target_positions=p,
-                                                target_quats=q, policy_period_s=0.02)))
+    state = RobotState.from_sim(sim)
+    out = policy.act(policy.observe(PolicyInput(state=state, target_positions=p, target_quats=q,
+                                                policy_period_s=0.02)))
     np.testing.assert_array_equal(out.gravity_compensation, arms)
 
 
 def test_a_still_operator_freezes_the_gait_and_a_walking_one_is_followed_in_heading_frame():
     sim = G1Sim(G1ModelCfg(timestep=0.005))
     policy = LocoIKPolicy(sim.joint_names)
-    state = robot_state(sim)
+    state = RobotState.from_sim(sim)
     policy.reset(state, sim.q)
     p, q = sim.link_poses()
     for _ in range(3):
@@ -100,7 +88,7 @@ def test_a_still_operator_freezes_the_gait_and_a_walking_one_is_followed_in_head
     np.testing.assert_allclose(policy.net.phase, np.pi)  # frozen: standing
     # The robot faces +y (yaw 90 deg); the targets walk along world +y at 0.3 m/s: forward.
     turned = np.array([np.cos(np.pi / 4), 0, 0, np.sin(np.pi / 4)])
-    state = robot_state(sim)
+    state = RobotState.from_sim(sim)
     state = type(state)(**{**state.__dict__, "pelvis_quat": turned,
                            "pelvis_position": p[0].copy()})
     q = np.tile(turned, (6, 1))
@@ -114,14 +102,31 @@ def test_a_still_operator_freezes_the_gait_and_a_walking_one_is_followed_in_head
     assert abs(obs.command[1]) < 0.02 and abs(obs.command[2]) < 0.02
 
 
+def test_the_loop_reads_the_feet_carrying_the_robots_weight_while_it_stands():
+    # No operator: loco-ik balances on standing targets. At rest the floor carries m g, with m
+    # the model's total mass (read from the model, not from the contacts).
+    loop = TeleopLoop(LoopCfg(realtime=False, policy="loco-ik", timestep=0.005), FrameStore())
+    records = []
+    loop.listeners.append(records.append)
+    loop.run_lockstep(2.0)
+    weight = loop.sim.model.body_subtreemass[loop.sim.tracked_body_ids[0]] * 9.81
+    forces = np.array([r.foot_forces for r in records[-25:]])  # the last 0.5 s
+    assert np.sum(forces, axis=1).mean() == pytest.approx(weight, rel=0.05)
+    assert np.all(forces > 0.2 * weight)  # on both feet
+    state = RobotState.from_sim(loop.sim)
+    np.testing.assert_array_equal(state.q, loop.sim.q)
+    np.testing.assert_array_equal(state.link_positions, loop.sim.link_poses()[0])
+    np.testing.assert_array_equal(state.foot_forces, loop.sim.foot_contact_forces())
+
+
 @pytest.mark.slow
 def test_walking_and_turning_for_a_minute():
-    result = run_motion("walk_turn", 60.0)
+    result = run("walk_turn", 60.0)
     assert not result.fell
     assert result.pelvis_height_min_m > 0.5
     assert support_switches(result.foot_forces) > 60  # a 1 s gait: ~2 per second of walking
-    pelvis = errors(result, ["pelvis"])
-    hands = errors(result, ["left_hand", "right_hand"])
+    pelvis = result.tracking_errors(["pelvis"])
+    hands = result.tracking_errors(["left_hand", "right_hand"])
     print(f"walk_turn: pelvis E_pos {pelvis.E_pos:.3f} m, hands E_l_pos {hands.E_l_pos:.3f} m")
     assert pelvis.E_pos <= 0.35
     assert hands.E_l_pos <= 0.08
@@ -129,8 +134,8 @@ def test_walking_and_turning_for_a_minute():
 
 @pytest.mark.slow
 def test_reaching_while_standing_still():
-    result = run_motion("reach", 30.0)
+    result = run("reach", 30.0)
     assert not result.fell and result.pelvis_height_min_m > 0.5
-    hands = errors(result, ["left_hand", "right_hand"])
+    hands = result.tracking_errors(["left_hand", "right_hand"])
     print(f"reach: hands E_l_pos {hands.E_l_pos:.3f} m")
     assert hands.E_l_pos <= 0.05

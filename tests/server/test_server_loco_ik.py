@@ -53,3 +53,27 @@ def test_standing_and_reaching_keeps_the_hands_within_5_cm():
     assert report["pelvis_height_min_m"] > 0.6
     for hand in ("left_hand", "right_hand"):
         assert report["tracking_by_link"][hand]["E_l_pos"] <= 0.05, report["tracking_by_link"]
+
+
+def test_a_policy_built_outside_the_loop_drives_it_with_its_own_gains():
+    pytest.importorskip("holosoma_inference")
+    from policies.ik_policy import IKPolicy
+    from policies.loco_ik import LocoIKCfg, LocoIKPolicy
+    from policies.locomotion import LocomotionCfg
+    from server.errors import ServerError
+
+    loop = TeleopLoop(LoopCfg(realtime=False, policy="loco-ik", timestep=0.005), FrameStore())
+    policy = LocoIKPolicy(loop.sim.joint_names,
+                          cfg=LocoIKCfg(locomotion=LocomotionCfg(model="fastsac")))
+    policy.gains = (1.5 * policy.gains[0], 2.0 * policy.gains[1])  # not the registry's
+    loop.use_policy(policy)
+    records = []
+    loop.listeners.append(records.append)
+    loop.run_lockstep(0.1)
+    legs = policy.gain_mask
+    assert loop.policy is policy and len(records) == 5
+    np.testing.assert_allclose(records[-1].kp[legs], policy.gains[0][legs])
+    np.testing.assert_allclose(records[-1].kd[legs], policy.gains[1][legs])
+    np.testing.assert_array_equal(records[-1].eta[legs], 0.0)  # feedforward on the arms only
+    with pytest.raises(ServerError, match="base mode 'harness'"):
+        loop.use_policy(IKPolicy(loop.sim.model, loop.sim.joint_names))
