@@ -45,8 +45,10 @@ run: install
 test: install-test
 	$(BIN)/python -m pytest $(PYTEST_ARGS)
 
+# ruff over everything, then mypy over the packages in pyproject's [tool.mypy] `files`.
 lint: install-test
 	$(BIN)/ruff check controller sim policies server console recordings tests
+	$(BIN)/mypy
 
 bench: install
 	$(BIN)/extremcontrol bench mapping --json -

@@ -164,7 +164,9 @@ class MappingCalibration:
         problems += [f"unknown key '{k}'" for k in sorted(set(data) - expected - {"version"})]
         if problems:
             raise CalibrationError(["invalid mapping calibration: " + m for m in problems])
-        values = {
+        # Any: the fields differ in type by name (floats and arrays); __post_init__ converts
+        # and checks each one again.
+        values: dict[str, Any] = {
             name: checked_array(name, data[name], shape, problems)
             for name, shape in _SHAPES.items()
         }

@@ -3,8 +3,7 @@
 `attach(loop, recorder)` adds the recorder as a tick listener, taps the frame store for the raw
 input stream, records recalibrations as events, and answers `cmd.Recording` commands in the
 loop thread (stop and discard never wait for the disk there; start creates the episode folder;
-export runs on a thread of its own). It uses `loop.command_handlers[cmd.Recording]` when the loop
-has that hook, else it wraps the loop's command dispatch.
+export runs on a thread of its own) through the loop's `command_handlers[cmd.Recording]` hook.
 """
 
 from __future__ import annotations
@@ -100,28 +99,13 @@ def attach(loop, recorder) -> Callable[[], None]:
     tap = recorder.tap  # one bound method: remove_tap compares by identity
     if hasattr(store, "add_tap"):
         store.add_tap(tap)
-    hooks = getattr(loop, "command_handlers", None)
-    original_apply = None
-    if isinstance(hooks, dict):
-        hooks[cmd.Recording] = handle
-    else:
-        original_apply = loop._apply
-
-        def apply(command):
-            if isinstance(command, cmd.Recording):
-                return handle(command)
-            return original_apply(command)
-
-        loop._apply = apply
+    loop.command_handlers[cmd.Recording] = handle
 
     def detach() -> None:
         if on_tick in loop.listeners:
             loop.listeners.remove(on_tick)
         if hasattr(store, "remove_tap"):
             store.remove_tap(tap)
-        if isinstance(hooks, dict):
-            hooks.pop(cmd.Recording, None)
-        elif original_apply is not None:
-            loop._apply = original_apply
+        loop.command_handlers.pop(cmd.Recording, None)
 
     return detach

@@ -18,7 +18,6 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-import re
 import shutil
 import time
 from pathlib import Path
@@ -42,11 +41,6 @@ INCOMING_PREFIX = ".incoming-"
 TRASH_PREFIX = ".trash-"
 # Arrow's end-of-stream marker: a continuation token and a zero metadata length.
 _ARROW_EOS = b"\xff\xff\xff\xff\x00\x00\x00\x00"
-_ID = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,127}$")
-
-
-def valid_episode_id(episode_id: str) -> bool:
-    return bool(_ID.match(episode_id or ""))
 
 
 def fsync_dir(path: Path) -> None:

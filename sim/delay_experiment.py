@@ -39,7 +39,7 @@ from controller.theory import (
 )
 from sim.errors import SimError
 from sim.impedance_gains import default_gains_path, load_gains, regenerate_command
-from sim.joint_tracking import SineTrackingCfg, target_sequence
+from sim.joint_tracking import Signal, SineTrackingCfg, TargetMode, target_sequence
 from sim.pd_rollout import PDRollout
 
 InertiaSource = Literal["calibrated", "diagonal"]
@@ -82,7 +82,7 @@ class DelayExperimentCfg:
     amplitude: float = 0.2
     omega_ns: tuple[float, ...] = (5.0, 10.0, 15.0)
     etas: tuple[float, ...] = field(default_factory=_default_etas)
-    modes: tuple[str, ...] = ("continuous", "zoh")
+    modes: tuple[TargetMode, ...] = ("continuous", "zoh")
     zeta: float = 1.0
     policy_period_s: float = 0.02
     settle_s: float = 2.0
@@ -113,8 +113,8 @@ class DelayExperimentCfg:
         """Settling, the measured whole periods, and a margin."""
         return self.settle_s + self.periods * 2.0 * np.pi / self.omega + 0.2
 
-    def tracking_cfg(self, omega_n: float, eta: float, mode: str,
-                     signal: str = "sine") -> SineTrackingCfg:
+    def tracking_cfg(self, omega_n: float, eta: float, mode: TargetMode,
+                     signal: Signal = "sine") -> SineTrackingCfg:
         """The single-run configuration of one row."""
         duration = self.sine_duration_s if signal == "sine" else self.ramp_duration_s
         return SineTrackingCfg(joint=self.joint, omega=self.omega, amplitude=self.amplitude,

@@ -171,4 +171,7 @@ def track_sine(cfg: SineTrackingCfg, inertia: np.ndarray | None = None,
         out[:, k] = (k * sim.timestep, hold[i] + reference[k], q_target[i],
                      sim.data.qpos[qpos_adr], sim.data.qvel[dof_adr], qd_target[i])
         sim.step(torque)
-    return SineTrackingResult(*out, inertia=float(inertia[i]))
+    time_s, reference_rad, target_rad, position, velocity, velocity_target = out
+    return SineTrackingResult(time_s=time_s, reference=reference_rad, target=target_rad,
+                              position=position, velocity=velocity,
+                              target_velocity=velocity_target, inertia=float(inertia[i]))

@@ -71,7 +71,7 @@ def signal_poles(x: np.ndarray, dt: float, max_order: int = 24,
     _, singular, vt = np.linalg.svd(hankel, full_matrices=False)
     if singular[0] == 0.0:
         raise SimError("the signal is identically zero: nothing oscillated")
-    order = int(min(max_order, np.count_nonzero(singular > rtol * singular[0])))
+    order = min(max_order, int(np.count_nonzero(singular > rtol * singular[0])))
     basis = vt[:order].T
     z = np.linalg.eigvals(np.linalg.pinv(basis[:-1]) @ basis[1:]).astype(complex)
     vandermonde = z[None, :] ** np.arange(x.size)[:, None]

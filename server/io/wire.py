@@ -14,6 +14,7 @@ import json
 import math
 import re
 from dataclasses import dataclass
+from typing import TypeGuard
 
 import numpy as np
 
@@ -106,11 +107,11 @@ class WireFrame:
 _NUMBER_TYPES = frozenset((int, float))  # bool is not a number on the wire
 
 
-def _numbers(value, n: int) -> bool:
+def _numbers(value: object, n: int) -> TypeGuard[list[float]]:
     return type(value) is list and len(value) == n and {*map(type, value)} <= _NUMBER_TYPES
 
 
-def _nonneg_int(value) -> bool:
+def _nonneg_int(value: object) -> TypeGuard[int]:
     return type(value) is int and 0 <= value < _INT64
 
 
@@ -152,7 +153,7 @@ def _header(msg: dict) -> tuple[str, int, int, str]:
         raise WireError("malformed", "'capture_ns' must be an integer in [0, 2^63)", source)
     if style not in STYLES:
         raise WireError("malformed", f"'style' must be one of {', '.join(STYLES)}", source)
-    return source, seq, capture_ns, style
+    return readable, seq, capture_ns, style
 
 
 def _basis(msg: dict, source: str) -> np.ndarray:

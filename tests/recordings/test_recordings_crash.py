@@ -123,7 +123,9 @@ def test_sigkill_mid_episode_then_restart(tmp_path, hashes, record):
 def test_recovery_of_a_torn_episode_never_raises(tmp_path, record, hashes):
     """Damage a crash can leave: a torn last batch, a torn raw line, a half-made folder."""
     root = tmp_path / "data"
-    with Recorder(root, RecorderCfg(flush_interval_s=0.05, batch_rows=16)) as rec:
+    # No time-based flush while recording (an hour's interval): batches then break only when full
+    # and at the stop, so where they break does not depend on how busy the machine is.
+    with Recorder(root, RecorderCfg(flush_interval_s=3600.0, batch_rows=16)) as rec:
         kept = record(rec, 30, task="kept")
         torn = record(rec, 100, task="torn")
     kept_hashes = hashes(root / "episodes" / kept)
@@ -133,6 +135,8 @@ def test_recovery_of_a_torn_episode_never_raises(tmp_path, record, hashes):
     (folder / "manifest.json").unlink()
     ticks = folder / "ticks.arrows"
     data = ticks.read_bytes()
+    # 100 rows in batches of 16: six full ones, then the 4 rows written at the stop.
+    assert [b.num_rows for b in ipc.open_stream(data)] == [16] * 6 + [4]
     ticks.write_bytes(data[: len(data) - 8 - 300])  # no end marker, last batch torn
     raw = folder / "raw_input.jsonl"
     raw.write_bytes(raw.read_bytes()[:-20])  # last line torn
@@ -144,7 +148,7 @@ def test_recovery_of_a_torn_episode_never_raises(tmp_path, record, hashes):
         assert not (root / "episodes" / ".incoming-20990101-000000.000-abcdef").exists()
         reader = EpisodeReader(folder)
         assert reader.status == "interrupted"
-        # Batches hold 16 rows: the torn one is lost, the ones before are whole.
+        # The torn batch (4 rows) is lost; the six whole ones before it are kept.
         assert reader.num_ticks == 96
         np.testing.assert_array_equal(reader.arrays(["tick"])["tick"], np.arange(1, 97))
         assert len(list(read_raw_input(raw))) == 99
