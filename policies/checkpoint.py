@@ -297,3 +297,19 @@ class CheckpointPolicy(Policy):
         action = np.asarray(self.checkpoint.run(observation), float)
         self._last_action = action
         return PolicyOutput(joint_targets=self.default_pose + self.action_scale * action)
+
+
+def checkpoint_base_mode(path: str) -> str:
+    """The floating-base mode a checkpoint was trained in (from its metadata)."""
+    from sim.model import actuated_joint_names, load_g1_spec
+
+    return load_checkpoint(path, actuated_joint_names(load_g1_spec())).metadata.base_mode
+
+
+def build_checkpoint_policy(sim, argument: str | None) -> CheckpointPolicy:
+    """The registry's builder of `checkpoint:PATH` (policies/registry.py); runs at its own rate."""
+    if not argument:
+        raise CheckpointError("checkpoint:PATH needs a path to a .pt or .onnx checkpoint")
+    policy = CheckpointPolicy(argument, sim.joint_names)
+    policy.required_period_s = policy.policy_period_s
+    return policy

@@ -59,3 +59,8 @@ class IKPolicy(Policy):
         return PolicyOutput(joint_targets=joint_targets,
                             harness_target=(positions[0].copy(), quats[0].copy()),
                             gravity_compensation=self._gravity)
+
+
+def build_ik_policy(sim, argument: str | None = None) -> IKPolicy:
+    """The registry's builder of `ik` (policies/registry.py) for the simulated robot `sim`."""
+    return IKPolicy(sim.model, sim.joint_names)

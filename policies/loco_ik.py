@@ -259,3 +259,13 @@ class LocoIKPolicy(Policy):
             info={"command_vx_mps": float(cmd[0]), "command_vy_mps": float(cmd[1]),
                   "command_yaw_rate": float(cmd[2]), "gait_standing": bool(self.net.standing)},
         )
+
+
+def build_loco_ik_policy(sim, argument: str | None = None) -> LocoIKPolicy:
+    """The registry's builder of `loco-ik` (policies/registry.py) for the simulated robot `sim`.
+
+    The locomotion net was trained at one rate, so the loop must run at it (`required_period_s`).
+    """
+    policy = LocoIKPolicy(sim.joint_names)
+    policy.required_period_s = policy.policy_period_s
+    return policy

@@ -7,11 +7,28 @@ from __future__ import annotations
 import viser
 
 from console.session import Panel
+from policies.registry import registered_policies
 from server.loop import commands as cmd
+from server.operators.registry import registered_sources
 from server.operators.synthetic_operator import MOTIONS
 
-POLICIES = ("ik", "loco-ik", "checkpoint")
 NO_SOURCE = "(none seen)"
+
+
+def _policy_choices() -> tuple[str, ...]:
+    """The registered policies by name (policies/registry.py)."""
+    return tuple(spec.name for spec in registered_policies())
+
+
+def _policy_argument(name: str) -> str | None:
+    """The argument placeholder (`PATH`) of registered policy `name`, None if it takes none."""
+    return next((spec.argument for spec in registered_policies() if spec.name == name), None)
+
+
+def _sources_help() -> str:
+    """One line on what can drive the robot, from the source registry."""
+    own = ", ".join(f"{spec.usage} ({spec.summary})" for spec in registered_sources())
+    return f"in-process: {own}; any other source arrives over zenoh"
 
 
 class SourcePanel(Panel):
@@ -20,7 +37,7 @@ class SourcePanel(Panel):
         gui = self.gui
         with gui.add_folder("Operator source"):
             self.sources = gui.add_markdown("")
-            self.source = gui.add_dropdown("Source", (NO_SOURCE,))
+            self.source = gui.add_dropdown("Source", (NO_SOURCE,), hint=_sources_help())
             self.use_source = gui.add_button("Use this source", icon=viser.Icon.PLUG)
             self.use_source.on_click(self._set_source)
             self.motion = gui.add_dropdown("Synthetic motion", MOTIONS, initial_value="reciprocate",
@@ -34,9 +51,11 @@ class SourcePanel(Panel):
             self.replay.on_click(self._replay)
         with gui.add_folder("Policy"):
             self.policy_now = gui.add_markdown("")
-            self.policy = gui.add_dropdown("Policy", POLICIES)
-            self.checkpoint = gui.add_text("Checkpoint", "", hint="path of a trained checkpoint "
-                                           "(for the 'checkpoint' policy)")
+            choices = _policy_choices()
+            self.policy = gui.add_dropdown("Policy", choices, hint=" · ".join(
+                f"{spec.usage}: {spec.summary}" for spec in registered_policies()))
+            self.checkpoint = gui.add_text("Checkpoint", "", hint="the argument of a policy that "
+                                           "takes one (the path of a trained checkpoint)")
             self.use_policy = gui.add_button("Use this policy", icon=viser.Icon.ROBOT,
                                              hint="rebuilds the simulation: the robot restarts "
                                                   "standing")
@@ -65,12 +84,14 @@ class SourcePanel(Panel):
 
     def _set_policy(self, event) -> None:
         policy = self.policy.value
-        if policy == "checkpoint":
-            path = self.checkpoint.value.strip()
-            if not path:
-                self.session.notify("Policy", "enter the checkpoint's path first", error=True)
+        argument = _policy_argument(policy)
+        if argument is not None:
+            value = self.checkpoint.value.strip()
+            if not value:
+                self.session.notify("Policy", f"enter the {policy}'s {argument} first",
+                                    error=True)
                 return
-            policy = f"checkpoint:{path}"
+            policy = f"{policy}:{value}"
         self.session.send(cmd.SetPolicy(policy))
 
     def refresh(self, view) -> None:

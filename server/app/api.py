@@ -15,8 +15,11 @@ import numpy as np
 from fastapi import Depends, FastAPI, HTTPException, Request
 from pydantic import BaseModel, Field
 
+from policies.registry import registered_policies
 from server.errors import CommandRejected
 from server.loop import commands as cmd
+from server.operators.registry import registered_sources
+from server.operators.synthetic_operator import MOTIONS
 
 API_VERSION = "1"
 
@@ -109,6 +112,17 @@ def create_app(loop, token: str | None = None, command_timeout_s: float = 5.0,
         snap = loop.snapshot
         return _jsonable({"time_s": snap.time_s, "tick": snap.tick, "safety": snap.safety,
                           "safety_reason": snap.safety_reason, **snap.status})
+
+    @app.get("/api/registry", dependencies=guard)
+    def registry() -> dict:
+        """What this server can run: the policy and source registries and the motions."""
+        return {"policies": [{"name": s.name, "usage": s.usage, "summary": s.summary,
+                              "argument": s.argument, "base_mode": s.base_mode}
+                             for s in registered_policies()],
+                "sources": [{"name": s.name, "usage": s.usage, "summary": s.summary,
+                             "argument": s.argument} for s in registered_sources()],
+                "seen_sources": loop.known_sources(),
+                "motions": list(MOTIONS)}
 
     @app.get("/api/streams", dependencies=guard)
     def streams() -> dict:

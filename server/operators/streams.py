@@ -20,7 +20,7 @@ from server.io.bases import basis_matrix
 from server.io.replay_format import read_replay
 from server.io.wire import SOURCE_PATTERN, STYLES, encode, encode_message
 from server.io.zenoh_config import ZenohCfg, input_key
-from server.operators.synthetic_operator import BODY_NAMES, SyntheticOperator
+from server.operators.synthetic_operator import BODY_NAMES, SwitchableOperator, SyntheticOperator
 
 __all__ = ["STAMPS", "STEAMVR_DEVICES", "ReplayStream", "SyntheticStream", "ZenohPublisherThread"]
 
@@ -333,3 +333,22 @@ class ZenohPublisherThread:
 
     def __exit__(self, *exc) -> None:
         self.stop()
+
+
+def build_synthetic_stream(argument: str | None, operator) -> SyntheticStream:
+    """The registry's builder of `synthetic` (server/operators/registry.py).
+
+    Args:
+        argument: Unused (the source takes none).
+        operator: The operator's settings: `body` (HumanBody), `motion` (MotionCfg), `style`,
+            `rate_hz`. The stream's operator is switchable, so a running server can change its
+            motion (`stream.operator.switch`); until then it moves exactly as the plain one.
+    """
+    switchable = SwitchableOperator(SyntheticOperator(operator.body, operator.motion))
+    return SyntheticStream(switchable, source="synthetic", style=operator.style,
+                           rate_hz=operator.rate_hz)
+
+
+def build_replay_stream(argument: str | None, operator=None) -> ReplayStream:
+    """The registry's builder of `replay:FILE`: the file's messages at their recorded rate."""
+    return ReplayStream(argument)

@@ -117,3 +117,15 @@ def test_a_replay_file_becomes_a_source(api, tmp_path):
         assert time.monotonic() < deadline, api.get("/api/status").json().get("replay_error")
         time.sleep(0.1)
     assert api.post("/api/source", json={"source": "synthetic"}).status_code == 200
+
+
+def test_the_registry_endpoint_lists_what_the_server_can_run(api):
+    from policies.registry import policy_usages
+    from server.operators.registry import registered_sources
+    from server.operators.synthetic_operator import MOTIONS
+
+    listed = api.get("/api/registry").json()
+    assert [p["usage"] for p in listed["policies"]] == policy_usages()
+    assert [s["usage"] for s in listed["sources"]] == [s.usage for s in registered_sources()]
+    assert listed["motions"] == list(MOTIONS)
+    assert "synthetic" in listed["seen_sources"]  # the running synthetic operator's stream
