@@ -20,11 +20,11 @@ import logging
 import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass
 
 import numpy as np
 import viser
 
+from console.config import ConsoleCfg
 from console.control import ControlArbiter
 from console.history import RollingSeries
 from console.layout import build_session
@@ -37,32 +37,6 @@ from server.errors import ServerError
 log = logging.getLogger(__name__)
 LATENCY_SERIES = ("e2e_ms", "control_delay_ms")
 TRACKING_SERIES = ("E_pos_mm", "E_l_pos_mm")
-
-
-@dataclass(kw_only=True)
-class ConsoleCfg:
-    """Attributes:
-    render_hz: 3D view updates per second while a browser watches (0 pauses the view; the View
-        panel changes it live).
-    refresh_hz: Read-out updates per second.
-    plot_hz: Live plot updates per second.
-    history_hz: Samples per second of the plotted series.
-    history_window_s: Span of the live plots [s].
-    countdown_s: Calibrate's countdown [s].
-    command_timeout_s: How long an answer from the loop is awaited [s].
-    stage_window_ticks: Ticks the per-stage latency covers.
-    camera_offset_m: Initial camera position relative to what it looks at [m].
-    """
-
-    render_hz: float = 30.0
-    refresh_hz: float = 4.0
-    plot_hz: float = 1.0
-    history_hz: float = 2.0
-    history_window_s: float = 60.0
-    countdown_s: float = 3.0
-    command_timeout_s: float = 5.0
-    stage_window_ticks: int = 500
-    camera_offset_m: tuple[float, float, float] = (2.3, -1.5, 0.45)
 
 
 class ConsoleServer:

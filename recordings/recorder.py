@@ -38,14 +38,16 @@ __all__ = ["Recorder", "RecorderCfg"]
 
 @dataclass(kw_only=True)
 class RecorderCfg:
-    """Attributes:
-    flush_interval_s: Longest time rows wait in memory before being flushed [s]; a SIGKILL
-        loses at most about this much.
-    batch_rows: Rows per Arrow record batch at most (a batch is also written when full).
-    queue_size: Items (ticks, raw messages) the loop may be ahead of the writer; beyond, ticks
-        are dropped and counted.
-    compression: Arrow IPC buffer compression: "zstd", "lz4" or None.
-    fsync: fsync at every flush (also survives power loss; costs only the writer thread).
+    """The recorder's flush, batch and queue settings.
+
+    Attributes:
+        flush_interval_s: Longest time rows wait in memory before being flushed [s]; a SIGKILL
+            loses at most about this much.
+        batch_rows: Rows per Arrow record batch at most (a batch is also written when full).
+        queue_size: Items (ticks, raw messages) the loop may be ahead of the writer; beyond, ticks
+            are dropped and counted.
+        compression: Arrow IPC buffer compression: "zstd", "lz4" or None.
+        fsync: fsync at every flush (also survives power loss; costs only the writer thread).
     """
 
     flush_interval_s: float = 0.5

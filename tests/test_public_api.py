@@ -6,8 +6,8 @@ import importlib
 
 import pytest
 
-PACKAGES = ["controller", "sim", "policies", "server", "server.io", "server.loop", "server.operators",
-            "server.cli", "console", "recordings"]
+PACKAGES = ["controller", "sim", "policies", "server", "server.io", "server.loop",
+            "server.operators", "server.cli", "console", "recordings"]
 
 
 @pytest.mark.parametrize("package", PACKAGES)

@@ -17,16 +17,24 @@ import numpy as np
 
 from controller.errors import DelayEstimationError
 from controller.theory import delay_exact, zoh_delay
-from server.io.ingest import FrameStore, ZenohIngest
+from server.io.ingest import FrameStore, ZenohIngest, load_body_maps
 from server.io.zenoh_config import ZenohCfg
 from server.loop.teleop_loop import LoopCfg, TeleopLoop
-from server.operators.streams import ReplayStream, SyntheticStream, ZenohPublisherThread
-from server.operators.synthetic_operator import HumanBody, MotionCfg, SyntheticOperator
+from server.operators.registry import make_stream
+from server.operators.streams import ZenohPublisherThread
+from server.operators.synthetic_operator import HumanBody, MotionCfg
 
 
 @dataclass(kw_only=True)
 class OperatorCfg:
-    """The synthetic operator: body, motion and stream style."""
+    """The synthetic operator: body, motion and stream style.
+
+    Attributes:
+        body: The operator's body (height, arm length, ...).
+        motion: What the operator does.
+        style: Wire style of its stream, "optitrack" or "steamvr".
+        rate_hz: Message rate of its stream [Hz].
+    """
 
     body: HumanBody = field(default_factory=HumanBody)
     motion: MotionCfg = field(default_factory=MotionCfg)
@@ -36,36 +44,34 @@ class OperatorCfg:
 
 @dataclass(kw_only=True)
 class HeadlessCfg:
-    """Attributes:
-    loop: The loop's configuration (its `realtime` flag picks the clock).
-    duration_s: Simulated seconds to run (for an external source: seconds of its stream).
-    operator: The synthetic operator, when `loop.source` is "synthetic".
-    replay: A replay file, when the source is "replay:FILE".
-    zenoh: The server's zenoh session (real time only).
-    settle_s: Seconds after calibration excluded from the latency estimates.
-    wait_for_source_s: How long to wait for an external source's first frame.
+    """A headless run: the server for a fixed duration with an operator source, then a report.
+
+    Attributes:
+        loop: The loop's configuration (its `realtime` flag picks the clock).
+        duration_s: Simulated seconds to run (for an external source: seconds of its stream).
+        operator: The synthetic operator, when `loop.source` is "synthetic".
+        zenoh: The server's zenoh session (real time only).
+        settle_s: Seconds after calibration excluded from the latency estimates.
+        wait_for_source_s: How long to wait for an external source's first frame [s].
+        calibration_file: Load this calibration at start instead of calibrating.
+        body_maps: Per source id, a body map file (docs/wire-format.md) mapping that source's
+            rigid bodies or devices to the tracked links; other sources use their style's
+            default map.
     """
 
     loop: LoopCfg = field(default_factory=LoopCfg)
     duration_s: float = 20.0
     operator: OperatorCfg = field(default_factory=OperatorCfg)
-    replay: str | None = None
     zenoh: ZenohCfg = field(default_factory=ZenohCfg)
     settle_s: float = 2.0
     wait_for_source_s: float = 30.0
     calibration_file: str | None = None
+    body_maps: dict[str, str] = field(default_factory=dict)
 
 
 def _stream_for(cfg: HeadlessCfg):
-    source = cfg.loop.source
-    if source == "synthetic":
-        operator = SyntheticOperator(cfg.operator.body, cfg.operator.motion)
-        return SyntheticStream(operator, source="synthetic", style=cfg.operator.style,
-                               rate_hz=cfg.operator.rate_hz)
-    if source.startswith("replay:"):
-        stream = ReplayStream(source.removeprefix("replay:"))
-        return stream
-    return None
+    """The in-process stream of the source (server/operators/registry.py), None for zenoh."""
+    return make_stream(cfg.loop.source, cfg.operator)
 
 
 def run_headless(cfg: HeadlessCfg, progress: bool = True) -> dict:
@@ -73,7 +79,8 @@ def run_headless(cfg: HeadlessCfg, progress: bool = True) -> dict:
     stream = _stream_for(cfg)
     if stream is not None:
         cfg.loop.source = stream.source
-    store = FrameStore(stale_after_s=cfg.loop.safety.stale_after_s)
+    store = FrameStore(body_maps=load_body_maps(cfg.body_maps),
+                       stale_after_s=cfg.loop.safety.stale_after_s)
     wall_start = time.monotonic()
     if not cfg.loop.realtime:
         if stream is None:

@@ -16,43 +16,51 @@ from pathlib import Path
 
 import uvicorn
 
+from console.config import ConsoleCfg
 from recordings.integration import attach
-from recordings.recorder import Recorder
+from recordings.recorder import Recorder, RecorderCfg
 from server.app.api import create_app
 from server.app.headless import OperatorCfg
 from server.app.scheduling import Scheduling, inherited_fifo, normal_priority, raise_current_thread
 from server.app.state_out import StatePublisher
 from server.errors import ServerError
-from server.io.ingest import FrameStore, ZenohIngest
+from server.io.ingest import FrameStore, ZenohIngest, load_body_maps
 from server.io.zenoh_config import ZenohCfg
 from server.loop.calibration_store import CalibrationStore
 from server.loop.teleop_loop import LoopCfg, TeleopLoop
+from server.operators.registry import make_stream
 from server.operators.streams import ReplayStream, SyntheticStream, ZenohPublisherThread
 from server.operators.synthetic_operator import (
     MOTIONS,
     MotionCfg,
-    SwitchableOperator,
-    SyntheticOperator,
 )
 
 
 @dataclass(kw_only=True)
 class ServeCfg:
-    """Attributes:
-    loop: The loop (real time).
-    operator: The synthetic operator, started when the source is "synthetic".
-    zenoh: The server's zenoh session (listens on tcp/127.0.0.1:7447 by default).
-    host: Interface for the API and console; anything but loopback needs `expose`.
-    api_port: Port of the control API (OpenAPI at /docs).
-    console_port: Port of the web console.
-    console: Serve the web console.
-    expose: Allow a non-loopback host; the API then requires a bearer token.
-    token: The token (generated and printed if exposed without one).
-    data_dir: Calibrations, episodes and reports live here.
-    publish_state: Publish robot state and targets on zenoh at the policy rate.
-    calibration_file: Load this calibration at start instead of calibrating.
-    realtime_priority: SCHED_FIFO priority of the loop thread, the server's other threads one
-        below (0: normal scheduling); see `server.app.scheduling` for why all of them.
+    """The teleoperation server: loop, operator, zenoh, API, console and recorder.
+
+    Attributes:
+        loop: The loop (real time).
+        operator: The synthetic operator, started when the source is "synthetic".
+        zenoh: The server's zenoh session (listens on tcp/127.0.0.1:7447 by default).
+        host: Interface for the API and console; anything but loopback needs `expose`.
+        api_port: Port of the control API (OpenAPI at /docs).
+        console_port: Port of the web console.
+        console: Serve the web console.
+        expose: Allow a non-loopback host; the API then requires a bearer token.
+        token: The token (generated and printed if exposed without one).
+        data_dir: Calibrations, episodes and reports live here.
+        publish_state: Publish robot state and targets on zenoh at the policy rate.
+        calibration_file: Load this calibration at start instead of calibrating.
+        realtime_priority: SCHED_FIFO priority of the loop thread, the server's other threads
+            one below, where the OS permits it (0: normal scheduling); see
+            `server.app.scheduling` for why all of them.
+        body_maps: Per source id, a body map file (docs/wire-format.md) mapping that source's
+            rigid bodies or devices to the tracked links; other sources use their style's
+            default map.
+        recorder: The episode recorder's flush, batch and queue settings.
+        console_cfg: The web console's rates and timings.
     """
 
     loop: LoopCfg = field(default_factory=LoopCfg)
@@ -67,7 +75,10 @@ class ServeCfg:
     data_dir: Path = Path("data")
     publish_state: bool = True
     calibration_file: str | None = None
-    realtime_priority: int = 0
+    realtime_priority: int = 20
+    body_maps: dict[str, str] = field(default_factory=dict)
+    recorder: RecorderCfg = field(default_factory=RecorderCfg)
+    console_cfg: ConsoleCfg = field(default_factory=ConsoleCfg)
 
 
 def _is_loopback(host: str) -> bool:
@@ -89,7 +100,8 @@ class TeleopServer:
                               "told otherwise; pass --expose (the API then requires a token)")
         self.token = cfg.token or (secrets.token_urlsafe(16) if not _is_loopback(cfg.host)
                                    else None)
-        self.store = FrameStore(stale_after_s=cfg.loop.safety.stale_after_s)
+        self.store = FrameStore(body_maps=load_body_maps(cfg.body_maps),
+                                stale_after_s=cfg.loop.safety.stale_after_s)
         self.calibrations = CalibrationStore(Path(cfg.data_dir) / "calibrations")
         self._stop = threading.Event()
         self._threads: list[threading.Thread] = []
@@ -125,7 +137,7 @@ class TeleopServer:
                 mode=cfg.zenoh.mode, listen=[], connect=list(cfg.zenoh.listen)))
         self.loop = TeleopLoop(cfg.loop, self.store, calibrations=self.calibrations)
         self.loop.motion_handler = self.set_motion
-        self.recorder = Recorder(Path(cfg.data_dir))
+        self.recorder = Recorder(Path(cfg.data_dir), cfg.recorder)
         recovered = self.recorder.recover()
         if recovered:
             print(f"recovered interrupted episode(s): {', '.join(recovered)}", file=sys.stderr)
@@ -152,7 +164,7 @@ class TeleopServer:
             # Before the loop runs: building the 3D scene takes seconds of CPU that would
             # otherwise starve the stream and trip the safe hold right after calibration.
             self.console = ConsoleServer(self.loop, host=cfg.host, port=cfg.console_port,
-                                         token=self.token)
+                                         cfg=cfg.console_cfg, token=self.token)
             self.console.start()
         if self.publisher is not None:
             self.publisher.start()
@@ -166,16 +178,12 @@ class TeleopServer:
         self.loop.run_realtime(self._stop.is_set)
 
     def _operator_stream(self):
-        source = self.cfg.loop.source
-        if source == "synthetic":
-            self.operator = SwitchableOperator(
-                SyntheticOperator(self.cfg.operator.body, self.cfg.operator.motion))
-            return SyntheticStream(self.operator, source="synthetic",
-                                   style=self.cfg.operator.style,
-                                   rate_hz=self.cfg.operator.rate_hz)
-        if source.startswith("replay:"):
-            return ReplayStream(source.removeprefix("replay:"))
-        return None
+        """The in-process stream of the source (server/operators/registry.py), None for zenoh;
+        a synthetic operator's motion can be switched later (`set_motion`)."""
+        stream = make_stream(self.cfg.loop.source, self.cfg.operator)
+        if isinstance(stream, SyntheticStream):
+            self.operator = stream.operator
+        return stream
 
     def set_motion(self, motion: str) -> dict:
         """Switch the synthetic operator's motion (called by the loop on a SetMotion command)."""

@@ -24,16 +24,18 @@ from sim.simulation import G1Sim
 
 @dataclass(kw_only=True)
 class StandCfg:
-    """Attributes:
-    duration_s: How long to run in simulated seconds; None runs until interrupted.
-    base_mode: "free", "fixed" or "harness".
-    timestep: Physics step in [s].
-    omega_n: Natural frequency of the arm joints in [rad/s].
-    zeta: Damping ratio of the arm joints.
-    stance_kp: Stiffness of leg and waist joints in [N m/rad].
-    stance_kd: Damping of leg and waist joints in [N m s/rad].
-    realtime: Pace the simulation to the wall clock; False runs as fast as possible.
-    print_period_s: Simulated seconds between status lines.
+    """The standing job: base mode, physics step, gains and pacing.
+
+    Attributes:
+        duration_s: How long to run in simulated seconds; None runs until interrupted.
+        base_mode: "free", "fixed" or "harness".
+        timestep: Physics step in [s].
+        omega_n: Natural frequency of the arm joints in [rad/s].
+        zeta: Damping ratio of the arm joints.
+        stance_kp: Stiffness of leg and waist joints in [N m/rad].
+        stance_kd: Damping of leg and waist joints in [N m s/rad].
+        realtime: Pace the simulation to the wall clock; False runs as fast as possible.
+        print_period_s: Simulated seconds between status lines.
     """
 
     duration_s: float | None = None

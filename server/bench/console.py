@@ -103,7 +103,7 @@ def _resume(loop) -> None:
 
 
 def _phase(server, clock: _TickClock, duration_s: float, label: str, extra_pids=()) -> dict:
-    loop = server.loop.teleop_loop
+    loop = server.loop
     _resume(loop)
     console = server.console
     before = dict(sim=loop.sim.time, misses=loop.deadline_misses, stalls=loop.stalls,
@@ -164,7 +164,7 @@ def run_console_benchmark(duration_s: float = 30.0, timestep: float = 0.001,
     from console.browser import launch_chromium, wait_for_console
     from server.app.runtime import ServeCfg, TeleopServer
     from server.io.zenoh_config import ZenohCfg, free_tcp_endpoint
-    from server.loop.teleop_loop import LoopCfg
+    from server.loop import LoopCfg
 
     with tempfile.TemporaryDirectory() as data:
         cfg = ServeCfg(loop=LoopCfg(timestep=timestep),
@@ -173,19 +173,19 @@ def run_console_benchmark(duration_s: float = 30.0, timestep: float = 0.001,
                        realtime_priority=priority)
         server = TeleopServer(cfg).start()
         clock = _TickClock()
-        server.loop.teleop_loop.listeners.append(clock)
+        server.loop.listeners.append(clock)
         try:
             deadline = time.monotonic() + 60
-            while server.loop.teleop_loop.safety.state != "running" and time.monotonic() < deadline:
+            while server.loop.safety.state != "running" and time.monotonic() < deadline:
                 time.sleep(0.2)
             time.sleep(settle_s)
             result = {"config": {"timestep_s": timestep, "policy_hz": cfg.loop.policy_hz,
-                                 "policy": server.loop.teleop_loop.policy.name,
-                                 "base_mode": server.loop.teleop_loop.base_mode,
+                                 "policy": server.loop.policy.name,
+                                 "base_mode": server.loop.base_mode,
                                  "render_hz": server.console.cfg.render_hz,
                                  "phase_s": duration_s, "cpus": os.cpu_count()},
-                      "note": NOTE, "scheduling": server.app.scheduling.as_dict()}
-            realtime = server.app.scheduling.policy == "fifo"
+                      "note": NOTE, "scheduling": server.scheduling.as_dict()}
+            realtime = server.scheduling.policy == "fifo"
             if realtime:
                 _set_scheduling(False, priority)
                 result["no_client_normal_priority"] = _phase(server, clock, duration_s,

@@ -3,7 +3,7 @@
 - decode+validate+convert per frame (FrameStore.receive: JSON parse, checks, basis conversion,
   body map, store swap), for each style, over a reaching motion;
 - publish -> receive latency on loopback between two zenoh sessions in one process and across
-  processes (`python -m server.cli.main publish` in a child process), on the shared monotonic clock,
+  processes (`python -m server.cli publish` in a child process), on the shared monotonic clock,
   to the moment zenoh's callback starts (before decoding). Two stamps: "send" (read just before
   the put: transport alone) and "deadline" (the scheduled capture time: adds the publisher's
   wake-up error, as a camera's exposure-to-send time would).

@@ -8,7 +8,10 @@ rename, so Ctrl-C never leaves a half-written file.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 from pathlib import Path
+
+from server.cli.generate import given
 
 
 def _fmt(value: float) -> str:
@@ -22,23 +25,23 @@ def add_calibrate_impedance(commands: argparse._SubParsersAction) -> None:
         description="Measure every joint's effective inertia M_eff from its free oscillation "
                     "with the neighbours under PD (paper Sec. III-A) and write kp = M ω_n², "
                     "kd = 2 ζ M ω_n per joint.")
-    p.add_argument("--omega-n", type=float, nargs="+", default=[10.0], metavar="W",
+    p.add_argument("--omega-n", type=float, nargs="+", metavar="W",
                    help="natural frequency in rad/s (several: one gains file each)")
-    p.add_argument("--zeta", type=float, default=1.0, help="damping ratio")
+    p.add_argument("--zeta", type=float, help="damping ratio")
     p.add_argument("--out", default=None, metavar="FILE",
                    help="gains file to write, for a single ω_n (default: "
                         "OUT_DIR/g1_omega<ω_n>_zeta<ζ>.json)")
     p.add_argument("--out-dir", default=".", metavar="DIR",
                    help="folder of the gains files when --out is not given")
     p.add_argument("--plot", default=None, metavar="FILE", help="convergence plot (PNG)")
-    p.add_argument("--environments", type=int, default=8, help="parallel rollouts per joint")
-    p.add_argument("--seed", type=int, default=0, help="seed of the random initial gains")
+    p.add_argument("--environments", type=int, help="parallel rollouts per joint")
+    p.add_argument("--seed", type=int, help="seed of the random initial gains")
     p.add_argument("--starts", type=int, default=1,
                    help="calibrations from different random initial gains (seeds seed, "
                         "seed+1, ..., continuing over the ω_n values); the first one's gains "
                         "are written, all are plotted")
-    p.add_argument("--max-sweeps", type=int, default=10)
-    p.add_argument("--tolerance", type=float, default=0.01,
+    p.add_argument("--max-sweeps", type=int)
+    p.add_argument("--tolerance", type=float,
                    help="converged when no M_eff changes by more than this fraction")
     p.add_argument("--json", default=None, metavar="FILE",
                    help="also write a summary (per joint, timing) as JSON ('-' for stdout)")
@@ -54,19 +57,22 @@ def add_calibrate_impedance(commands: argparse._SubParsersAction) -> None:
         )
         from sim.plots import plot_calibration
 
+        # Unset options keep ImpedanceCalibrationCfg's defaults.
+        base = dataclasses.replace(ImpedanceCalibrationCfg(), **given(
+            args, zeta="zeta", environments="environments", seed="seed",
+            max_sweeps="max_sweeps", tolerance="tolerance"))
+        omega_ns = args.omega_n or [base.omega_n]
         if args.starts < 1:
             raise ValueError("--starts must be at least 1")
-        if args.out and len(args.omega_n) > 1:
+        if args.out and len(omega_ns) > 1:
             raise ValueError("--out names one file; with several --omega-n use --out-dir")
         results, written = [], {}
-        for w, omega_n in enumerate(args.omega_n):
+        for w, omega_n in enumerate(omega_ns):
             for k in range(args.starts):
-                cfg = ImpedanceCalibrationCfg(
-                    omega_n=omega_n, zeta=args.zeta, environments=args.environments,
-                    seed=args.seed + w * args.starts + k, max_sweeps=args.max_sweeps,
-                    tolerance=args.tolerance)
+                cfg = dataclasses.replace(base, omega_n=omega_n,
+                                          seed=base.seed + w * args.starts + k)
                 results.append(calibrate_impedance(cfg, progress=True))
-            name = f"g1_omega{_fmt(omega_n)}_zeta{_fmt(args.zeta)}.json"
+            name = f"g1_omega{_fmt(omega_n)}_zeta{_fmt(base.zeta)}.json"
             written[omega_n] = (results[-args.starts], args.out or str(Path(args.out_dir) / name))
         # Everything is computed before anything is written: Ctrl-C leaves no partial set.
         for result, out in written.values():
@@ -101,17 +107,17 @@ def _add_delay(experiments: argparse._SubParsersAction) -> None:
         "delay", help="tracking delay against the feedforward ratio η (paper Sec. VI-B)",
         description="A sine target on one joint of the fixed-base G1, η from 0 to 1, several "
                     "ω_n, targets every step and held at 50 Hz; measured delay next to theory.")
-    p.add_argument("--joint", default="left_elbow_joint")
+    p.add_argument("--joint", help="the joint driven by the sine")
     p.add_argument("--json", default=None, metavar="FILE",
                    help="rows as JSON ('-' for stdout; default: print a table)")
     p.add_argument("--plot", default=None, metavar="FILE", help="delay plot (PNG)")
-    p.add_argument("--omega-n", type=float, nargs="+", default=[5.0, 10.0, 15.0],
-                   metavar="W", help="natural frequencies in rad/s")
+    p.add_argument("--omega-n", type=float, nargs="+", metavar="W",
+                   help="natural frequencies in rad/s")
     p.add_argument("--eta", type=float, nargs="+", default=None, metavar="ETA",
                    help="feedforward ratios (default: 0, 0.1, ..., 1)")
     p.add_argument("--mode", nargs="+", choices=("continuous", "zoh"),
-                   default=["continuous", "zoh"])
-    p.add_argument("--inertia", choices=("calibrated", "diagonal"), default="calibrated",
+                   help="targets every step, held at 50 Hz, or both")
+    p.add_argument("--inertia", choices=("calibrated", "diagonal"),
                    help="M_eff from the shipped gains file per ω_n, or the mass-matrix diagonal")
     p.add_argument("--gains", nargs="+", default=[], metavar="FILE",
                    help="gains files to use instead of the shipped ones (matched by ω_n)")
@@ -122,9 +128,11 @@ def _add_delay(experiments: argparse._SubParsersAction) -> None:
         from sim.plots import plot_delay
 
         files = {load_gains(f, check_model=False).omega_n: f for f in args.gains}
-        cfg = DelayExperimentCfg(joint=args.joint, omega_ns=tuple(args.omega_n),
-                                 modes=tuple(args.mode), inertia=args.inertia, gains_files=files,
-                                 **({"etas": tuple(args.eta)} if args.eta else {}))
+        # Unset options keep DelayExperimentCfg's defaults.
+        lists = {k: tuple(v) for k, v in given(args, omega_ns="omega_n", modes="mode",
+                                                etas="eta").items()}
+        cfg = DelayExperimentCfg(gains_files=files, **lists,
+                                 **given(args, joint="joint", inertia="inertia"))
         rows = run_delay_experiment(cfg, progress=True)
         if args.plot:
             plot_delay(rows, args.plot)
@@ -153,10 +161,10 @@ def _add_latency_sweep(experiments: argparse._SubParsersAction) -> None:
         "delay over eta, and the fit l_overall = a l_control + b")
     p.add_argument("--json", default="-", metavar="FILE", help="output file, '-' for stdout")
     p.add_argument("--plot", default=None, metavar="FILE", help="PNG of the sweep")
-    p.add_argument("--omega-n", type=float, default=10.0)
-    p.add_argument("--duration", type=float, default=20.0, help="simulated s per eta")
-    p.add_argument("--policy", default="ik")
-    p.add_argument("--etas", type=float, nargs="*", default=[0.0, 0.2, 0.4, 0.6, 0.8, 0.9])
+    p.add_argument("--omega-n", type=float, help="natural frequency in rad/s")
+    p.add_argument("--duration", type=float, help="simulated s per eta")
+    p.add_argument("--policy", help="the policy (ik, loco-ik, checkpoint:PATH)")
+    p.add_argument("--etas", type=float, nargs="*", help="feedforward ratios")
 
     def run(args: argparse.Namespace) -> int:
         from server.bench.latency_sweep import (
@@ -166,9 +174,10 @@ def _add_latency_sweep(experiments: argparse._SubParsersAction) -> None:
         )
         from server.io.json_out import write_json
 
+        # Unset options keep LatencySweepCfg's defaults.
         result = run_latency_sweep(LatencySweepCfg(
-            etas=tuple(args.etas), omega_n=args.omega_n, duration_s=args.duration,
-            policy=args.policy))
+            **({"etas": tuple(args.etas)} if args.etas is not None else {}),
+            **given(args, omega_n="omega_n", duration_s="duration", policy="policy")))
         if args.plot:
             plot_latency_sweep(result, args.plot)
         write_json(result, args.json)

@@ -8,20 +8,23 @@ from __future__ import annotations
 import argparse
 import sys
 
+from server.cli.generate import given
+
 
 def add_bench_recording(benches: argparse._SubParsersAction) -> None:
     r = benches.add_parser("recording", help="recorder throughput, on_tick cost, memory, export")
     r.add_argument("--json", default="-", metavar="FILE", help="output file, '-' for stdout")
-    r.add_argument("--ticks", type=int, default=30_000,
+    r.add_argument("--ticks", type=int,
                    help="ticks of the long episode (30,000 = 10 min at 50 Hz)")
-    r.add_argument("--paced-s", type=float, default=20.0,
+    r.add_argument("--paced-s", type=float,
                    help="seconds of the paced 50 Hz runs (with and without recording)")
 
     def run_recording(args: argparse.Namespace) -> int:
         from server.bench.recording import run_recording_benchmark
         from server.io.json_out import write_json
 
-        write_json(run_recording_benchmark(ticks=args.ticks, paced_s=args.paced_s), args.json)
+        write_json(run_recording_benchmark(**given(args, ticks="ticks", paced_s="paced_s")),
+                   args.json)
         return 0
 
     r.set_defaults(run=run_recording)
@@ -37,8 +40,8 @@ def add_export(commands: argparse._SubParsersAction) -> None:
     p.add_argument("--root", default="data", help="data folder holding episodes/")
     p.add_argument("--video", action="store_true",
                    help="render a video per episode from the recorded states (needs PyAV)")
-    p.add_argument("--video-size", default="320x240", metavar="WxH", help="video size in px")
-    p.add_argument("--vcodec", default="libsvtav1", help="video codec (libsvtav1, h264)")
+    p.add_argument("--video-size", metavar="WxH", help="video size in px")
+    p.add_argument("--vcodec", help="video codec (libsvtav1, h264)")
     p.add_argument("--overwrite", action="store_true", help="replace OUT if it exists")
 
     def run(args: argparse.Namespace) -> int:
@@ -47,15 +50,17 @@ def add_export(commands: argparse._SubParsersAction) -> None:
 
         from recordings.export_lerobot import ExportCfg, export_lerobot
 
-        try:
-            width, height = (int(v) for v in args.video_size.lower().split("x"))
-        except ValueError:
-            raise ValueError(f"--video-size must be WIDTHxHEIGHT, got {args.video_size!r}"
-                             ) from None
+        size = {}
+        if args.video_size is not None:
+            try:
+                width, height = (int(v) for v in args.video_size.lower().split("x"))
+            except ValueError:
+                raise ValueError(f"--video-size must be WIDTHxHEIGHT, got {args.video_size!r}"
+                                 ) from None
+            size["video_size"] = (width, height)
         summary = export_lerobot(ExportCfg(
             out=Path(args.out), root=Path(args.root), episodes=args.episodes or None,
-            video=args.video, video_size=(width, height), vcodec=args.vcodec,
-            overwrite=args.overwrite))
+            video=args.video, overwrite=args.overwrite, **size, **given(args, vcodec="vcodec")))
         print(json.dumps(summary))
         return 0
 

@@ -13,22 +13,46 @@ then it is taken as a restarted streamer and accepted (counted in `StreamHealth.
 
 from __future__ import annotations
 
+import os
 import threading
 import time
 from collections import Counter
 from collections.abc import Mapping
 
-from server.io.body_map import BODY_MAP_CAUSES, BodyMap, default_body_map
+from server.io.body_map import BODY_MAP_CAUSES, BodyMap, default_body_map, load_body_map
 from server.io.frames import PoseFrame
 from server.io.stream_health import StreamHealth, StreamStats
-from server.io.wire import WIRE_CAUSES, WireError, decode
+from server.io.wire import SOURCE_PATTERN, WIRE_CAUSES, WireError, decode
 from server.io.zenoh_config import INPUT_KEY_EXPR, ZenohCfg, source_of_key
 
-__all__ = ["REJECTION_CAUSES", "FrameStore", "StreamHealth", "ZenohIngest"]
+__all__ = ["REJECTION_CAUSES", "FrameStore", "StreamHealth", "ZenohIngest", "load_body_maps"]
 
 #: Every cause a frame can be rejected for, in the order the checks run.
 REJECTION_CAUSES: tuple[str, ...] = (WIRE_CAUSES + BODY_MAP_CAUSES
                                      + ("out_of_order", "too_many_sources"))
+
+
+def load_body_maps(files: Mapping[str, str | os.PathLike]) -> dict[str, BodyMap]:
+    """Per source id, the body map read from its file (server.io.body_map.load_body_map).
+
+    Read once, when a server or a headless run starts, so a bad file stops the start instead of
+    rejecting every frame later.
+
+    Raises:
+        ValueError: A source id that is not one, or a file that is missing, unreadable or not a
+            body map; the message names the source and the file.
+    """
+    maps = {}
+    for source, path in files.items():
+        if not SOURCE_PATTERN.fullmatch(source):
+            raise ValueError(f"body map for {source!r}: a source id must match "
+                             "[A-Za-z0-9_][A-Za-z0-9_.-]{0,63}")
+        try:
+            maps[source] = load_body_map(path)
+        except (OSError, ValueError) as exc:
+            detail = exc.strerror if isinstance(exc, OSError) and exc.strerror else exc
+            raise ValueError(f"body map for source {source!r} ({path}): {detail}") from None
+    return maps
 
 
 class FrameStore:
@@ -126,6 +150,8 @@ class FrameStore:
                     self._window_s)
                 self._stats[frame.source] = stats
             elif frame.seq <= stats.last_seq:
+                # seq >= 0 > the initial last_seq of -1, so this source has accepted a frame.
+                assert stats.last_receive_ns is not None
                 if receive_ns - stats.last_receive_ns <= self._stale_ns:
                     self._reject_locked("out_of_order", frame.source,
                                         f"seq {frame.seq} after {stats.last_seq}")

@@ -19,11 +19,13 @@ STATES = ("waiting", "running", "hold", "damped")
 
 @dataclass(kw_only=True)
 class SafetyCfg:
-    """Attributes:
-    stale_after_s: A stream whose newest frame is older than this is stale [s].
-    hold_s: How long targets stay frozen before blending to the default pose [s].
-    blend_s: Duration of the blend to the default pose [s].
-    damping_scale: kd multiplier while damped.
+    """Stale-stream handling: safe hold, then a damped blend to the default pose.
+
+    Attributes:
+        stale_after_s: A stream whose newest frame is older than this is stale [s].
+        hold_s: How long targets stay frozen before blending to the default pose [s].
+        blend_s: Duration of the blend to the default pose [s].
+        damping_scale: kd multiplier while damped.
     """
 
     stale_after_s: float = 0.25

@@ -26,26 +26,28 @@ DEFAULT_BASES = {"optitrack": "motive_yup", "steamvr": "steamvr"}
 
 @dataclass(kw_only=True)
 class PublishCfg:
-    """Attributes:
-    source: Source id (the key is extremcontrol/g1/input/<source>).
-    style: "optitrack" or "steamvr".
-    motion: A synthetic motion (server.operators.synthetic_operator.MOTIONS).
-    rate_hz: Message rate in [Hz].
-    duration_s: Stream seconds to publish; None runs until interrupted (or the replay ends).
-    basis: The stream's axes; None uses the style's usual one (DEFAULT_BASES).
-    height_m: Operator height in [m].
-    arm_length_m: Operator arm length in [m]; None derives it from the height.
-    frequency_hz: Frequency of periodic motions in [Hz].
-    amplitude_m: Amplitude of the reciprocating motion in [m].
-    calibration_s: Time held in the calibration pose first, in [s].
-    replay: A replay file to publish instead of a synthetic operator.
-    connect: Endpoints to connect to (the server's listen endpoint).
-    listen: Endpoints to listen on (none by default).
-    zenoh_config: A zenoh JSON5 file replacing connect/listen.
-    wait_s: Wait this long for the server's subscriber before starting, in [s].
-    stamp: capture_ns source: "deadline" or "send" (this machine's monotonic clock at the send
-        deadline or at the send itself) or "stream" (time from the stream start); see
-        ZenohPublisherThread.
+    """The reference publisher: what it streams, how fast, and to which zenoh endpoints.
+
+    Attributes:
+        source: Source id (the key is extremcontrol/g1/input/<source>).
+        style: "optitrack" or "steamvr".
+        motion: A synthetic motion (server.operators.synthetic_operator.MOTIONS).
+        rate_hz: Message rate in [Hz].
+        duration_s: Stream seconds to publish; None runs until interrupted (or the replay ends).
+        basis: The stream's axes; None uses the style's usual one (DEFAULT_BASES).
+        height_m: Operator height in [m].
+        arm_length_m: Operator arm length in [m]; None derives it from the height.
+        frequency_hz: Frequency of periodic motions in [Hz].
+        amplitude_m: Amplitude of the reciprocating motion in [m].
+        calibration_s: Time held in the calibration pose first, in [s].
+        replay: A replay file to publish instead of a synthetic operator.
+        connect: Endpoints to connect to (the server's listen endpoint).
+        listen: Endpoints to listen on (none by default).
+        zenoh_config: A zenoh JSON5 file replacing connect/listen.
+        wait_s: Wait this long for the server's subscriber before starting, in [s].
+        stamp: capture_ns source: "deadline" or "send" (this machine's monotonic clock at the send
+            deadline or at the send itself) or "stream" (time from the stream start); see
+            ZenohPublisherThread.
     """
 
     source: str = "synthetic"

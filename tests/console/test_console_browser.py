@@ -28,7 +28,7 @@ from server.app.headless import OperatorCfg  # noqa: E402
 from server.app.runtime import ServeCfg, TeleopServer  # noqa: E402
 from server.io.zenoh_config import ZenohCfg, free_tcp_endpoint  # noqa: E402
 from server.loop.safety import SafetyCfg  # noqa: E402
-from server.loop.teleop_loop import LoopCfg  # noqa: E402
+from server.loop import LoopCfg  # noqa: E402
 from server.operators.synthetic_operator import MotionCfg  # noqa: E402
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow,
@@ -99,7 +99,7 @@ def test_operator_calibrates_tunes_and_is_refused_out_of_range(served):
         expect(page.get_by_text("✔ applied")).to_be_visible()
         tuning = api.get("/api/tuning").json()
         assert tuning["eta"]["arms"] == 0.5 and tuning["eta"]["legs"] == 0.9
-        assert server.loop.teleop_loop.tuning.eta_by_group["arms"] == 0.5
+        assert server.loop.tuning.eta_by_group["arms"] == 0.5
 
         # ω_n out of range: refused with the loop's message, the field reverts, nothing changes.
         omega = page.get_by_label("ω_n (rad/s)")
@@ -133,7 +133,7 @@ def test_operator_calibrates_tunes_and_is_refused_out_of_range(served):
         page.get_by_role("option", name="reciprocate").click()
         page.get_by_role("button", name="Set motion").click()
         expect(page.get_by_text("SetMotion: done").first).to_be_visible()
-        if server.loop.teleop_loop.safety.state in ("hold", "damped"):
+        if server.loop.safety.state in ("hold", "damped"):
             page.get_by_role("button", name="Resume").click()
             expect(page.get_by_text("Safety running")).to_be_visible()
         # The README's picture, with the latency panel and its plots.
