@@ -262,10 +262,15 @@ class LocoIKPolicy(Policy):
 
 
 def build_loco_ik_policy(sim, argument: str | None = None) -> LocoIKPolicy:
-    """The registry's builder of `loco-ik` (policies/registry.py) for the simulated robot `sim`.
+    """The registry's builder of `loco-ik[:MODEL]` (policies/registry.py) for the robot `sim`.
+
+    Args:
+        sim: The simulated G1.
+        argument: The locomotion network: "ppo", "fastsac" or an ONNX file; None for the default.
 
     The locomotion net was trained at one rate, so the loop must run at it (`required_period_s`).
     """
-    policy = LocoIKPolicy(sim.joint_names)
+    cfg = LocoIKCfg() if argument is None else LocoIKCfg(locomotion=LocomotionCfg(model=argument))
+    policy = LocoIKPolicy(sim.joint_names, cfg=cfg)
     policy.required_period_s = policy.policy_period_s
     return policy

@@ -54,6 +54,8 @@ class PolicySpec:
     base_mode_of: "module:function" of ``base_mode_of(argument) -> str``, for policies whose mode
         comes with their argument.
     argument: Placeholder of the argument (`PATH`), None for a policy without one.
+    argument_required: False for a policy that also runs without its argument (`loco-ik` on its
+        default network, `loco-ik:fastsac` on another).
     """
 
     name: str
@@ -62,11 +64,17 @@ class PolicySpec:
     base_mode: str | None = None
     base_mode_of: str | None = None
     argument: str | None = None
+    argument_required: bool = True
 
     @property
     def usage(self) -> str:
-        """How the policy is named on the command line and in the API (`checkpoint:PATH`)."""
-        return f"{self.name}:{self.argument}" if self.argument else self.name
+        """How the policy is named on the command line and in the API (`checkpoint:PATH`,
+        `loco-ik[:MODEL]` for an optional argument)."""
+        if self.argument is None:
+            return self.name
+        if not self.argument_required:
+            return f"{self.name}[:{self.argument}]"
+        return f"{self.name}:{self.argument}"
 
 
 _REGISTRY: dict[str, PolicySpec] = {}
@@ -92,7 +100,7 @@ def registered_policies() -> tuple[PolicySpec, ...]:
 
 
 def policy_usages() -> list[str]:
-    """The names as a user writes them: ["ik", "loco-ik", "checkpoint:PATH"]."""
+    """The names as a user writes them: ["ik", "loco-ik[:MODEL]", "checkpoint:PATH"]."""
     return [spec.usage for spec in _REGISTRY.values()]
 
 
@@ -111,7 +119,9 @@ def policy_spec(name: str) -> tuple[PolicySpec, str | None]:
     if spec.argument is None and sep:
         raise UnknownPolicyError(f"policy {key!r} takes no argument; choose one of {choices}")
     if spec.argument is not None and not argument.strip():
-        raise UnknownPolicyError(f"{spec.usage} needs a {spec.argument}")
+        if spec.argument_required:
+            raise UnknownPolicyError(f"{spec.usage} needs a {spec.argument}")
+        return spec, None
     return spec, (argument if spec.argument is not None else None)
 
 
@@ -130,7 +140,7 @@ def policy_base_mode(name: str) -> str:
     spec, argument = policy_spec(name)
     if spec.base_mode is not None:
         return spec.base_mode
-    assert spec.base_mode_of is not None and argument is not None
+    assert spec.base_mode_of is not None
     mode = _resolve(spec.base_mode_of)(argument)
     if mode not in BASE_MODES:
         raise PolicyError(f"{name}: base mode {mode!r} is not one of {', '.join(BASE_MODES)}")
@@ -148,8 +158,10 @@ register_policy(PolicySpec(
     name="ik", summary="whole-body IK on the six link targets, the pelvis carried by a harness",
     builder="policies.ik_policy:build_ik_policy", base_mode="harness"))
 register_policy(PolicySpec(
-    name="loco-ik", summary="holosoma locomotion net on legs and waist, IK on the arms (free base)",
-    builder="policies.loco_ik:build_loco_ik_policy", base_mode="free"))
+    name="loco-ik", summary="holosoma locomotion net on legs and waist, IK on the arms (free "
+    "base); MODEL: ppo (default), fastsac or an ONNX file",
+    builder="policies.loco_ik:build_loco_ik_policy", base_mode="free", argument="MODEL",
+    argument_required=False))
 register_policy(PolicySpec(
     name="checkpoint", summary="a trained checkpoint (.pt or .onnx) of the paper's interface",
     builder="policies.checkpoint:build_checkpoint_policy",

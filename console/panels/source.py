@@ -20,9 +20,13 @@ def _policy_choices() -> tuple[str, ...]:
     return tuple(spec.name for spec in registered_policies())
 
 
-def _policy_argument(name: str) -> str | None:
-    """The argument placeholder (`PATH`) of registered policy `name`, None if it takes none."""
-    return next((spec.argument for spec in registered_policies() if spec.name == name), None)
+def _policy_argument(name: str) -> tuple[str | None, bool]:
+    """The argument placeholder (`PATH`) of registered policy `name` (None if it takes none) and
+    whether the policy needs it."""
+    for spec in registered_policies():
+        if spec.name == name:
+            return spec.argument, spec.argument_required
+    return None, False
 
 
 def _sources_help() -> str:
@@ -55,7 +59,7 @@ class SourcePanel(Panel):
             self.policy = gui.add_dropdown("Policy", choices, hint=" · ".join(
                 f"{spec.usage}: {spec.summary}" for spec in registered_policies()))
             self.checkpoint = gui.add_text("Checkpoint", "", hint="the argument of a policy that "
-                                           "takes one (the path of a trained checkpoint)")
+                                           "takes one: a checkpoint's path, loco-ik's network")
             self.use_policy = gui.add_button("Use this policy", icon=viser.Icon.ROBOT,
                                              hint="rebuilds the simulation: the robot restarts "
                                                   "standing")
@@ -84,14 +88,15 @@ class SourcePanel(Panel):
 
     def _set_policy(self, event) -> None:
         policy = self.policy.value
-        argument = _policy_argument(policy)
+        argument, required = _policy_argument(policy)
         if argument is not None:
             value = self.checkpoint.value.strip()
-            if not value:
+            if value:
+                policy = f"{policy}:{value}"
+            elif required:
                 self.session.notify("Policy", f"enter the {policy}'s {argument} first",
                                     error=True)
                 return
-            policy = f"{policy}:{value}"
         self.session.send(cmd.SetPolicy(policy))
 
     def refresh(self, view) -> None:

@@ -87,19 +87,14 @@ def run_motion(motion: str, duration_s: float, timestep: float = 0.005, model: s
         fall_height_m: Stop at the first tick that ends with the pelvis below this [m].
         progress: Show a progress bar on stderr.
     """
-    from policies.loco_ik import LocoIKCfg, LocoIKPolicy
-    from policies.locomotion import LocomotionCfg
     from server.io.ingest import FrameStore
     from server.loop.teleop_loop import LoopCfg, TeleopLoop
     from server.operators.streams import SyntheticStream
     from server.operators.synthetic_operator import HumanBody, MotionCfg, SyntheticOperator
 
     operator = SyntheticOperator(HumanBody(), MotionCfg(motion=motion))
-    loop = TeleopLoop(LoopCfg(realtime=False, policy="loco-ik", timestep=timestep), FrameStore(),
-                      stream=SyntheticStream(operator))
-    if model != LocomotionCfg().model:  # the registry's loco-ik runs the default network
-        loop.use_policy(LocoIKPolicy(loop.sim.joint_names,
-                                     cfg=LocoIKCfg(locomotion=LocomotionCfg(model=model))))
+    loop = TeleopLoop(LoopCfg(realtime=False, policy=f"loco-ik:{model}", timestep=timestep),
+                      FrameStore(), stream=SyntheticStream(operator))
     records: list[TickRecord] = []
     loop.listeners.append(records.append)
     fell = False

@@ -30,4 +30,7 @@ def policy_spec_or_refuse(name: str):
 def make_policy(name: str, sim: G1Sim):
     """Build policy `name` for the simulated robot `sim`."""
     policy_base_mode(name)
-    return _make_policy(name, sim)
+    try:
+        return _make_policy(name, sim)
+    except (PolicyError, OSError, ValueError) as exc:
+        raise CommandRejected(f"cannot use {name}: {exc}") from None

@@ -490,29 +490,6 @@ class TeleopLoop(LoopCommands, LoopStatus):
     def _robot_state(self) -> RobotState:
         return RobotState.from_sim(self.sim)
 
-    def use_policy(self, policy: Policy) -> None:
-        """Drive the robot with `policy`, built by the caller (e.g. `loco-ik` on another
-        locomotion network), instead of the one `cfg.policy` named; its gains, gain mask and
-        feedforward mask take effect as for a policy the loop built. A later SetPolicy command
-        rebuilds from the name as usual.
-
-        Raises:
-            ServerError: Its joint order, base mode or rate does not fit this loop.
-        """
-        if tuple(policy.joint_names) != tuple(self.sim.joint_names):
-            raise ServerError("the policy's joint order differs from the simulator's")
-        if policy.base_mode != self.base_mode:
-            raise ServerError(f"policy {policy.name} needs base mode {policy.base_mode!r}; "
-                              f"this loop runs {self.base_mode!r}")
-        period = policy.policy_period_s
-        if abs(period - self.cfg.policy_period_s) > 1e-3 * period:
-            raise ServerError(f"policy {policy.name} runs at {1 / period:g} Hz, not "
-                              f"{self.cfg.policy_hz:g} Hz")
-        self.gains.own(policy.gains, policy.gain_mask)
-        self.gains.feedforward_mask = getattr(policy, "feedforward_mask", None)
-        self._kp, self._kd, self._eta = self.gains.compute(self.tuning)
-        self.policy = policy
-        self.policy.reset(self._robot_state(), self.default_pose)
 
 _INERTIA_CACHE: dict[str | None, np.ndarray] = {}
 

@@ -27,8 +27,8 @@ from console.browser import (  # noqa: E402
 from server.app.headless import OperatorCfg  # noqa: E402
 from server.app.runtime import ServeCfg, TeleopServer  # noqa: E402
 from server.io.zenoh_config import ZenohCfg, free_tcp_endpoint  # noqa: E402
-from server.loop.safety import SafetyCfg  # noqa: E402
 from server.loop import LoopCfg  # noqa: E402
+from server.loop.safety import SafetyCfg  # noqa: E402
 from server.operators.synthetic_operator import MotionCfg  # noqa: E402
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow,

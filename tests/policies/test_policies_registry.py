@@ -103,7 +103,9 @@ def counting_source():
 
 
 def test_the_built_in_policies_are_registered_with_their_base_modes():
-    assert policy_usages()[:3] == ["ik", "loco-ik", "checkpoint:PATH"]
+    assert policy_usages()[:3] == ["ik", "loco-ik[:MODEL]", "checkpoint:PATH"]
+    assert policy_spec("loco-ik") == policy_spec("loco-ik:")  # its argument is optional
+    assert policy_spec("loco-ik:fastsac")[1] == "fastsac"
     assert policy_base_mode("ik") == "harness" and policy_base_mode("loco-ik") == "free"
     sim = G1Sim()
     assert make_policy("ik", sim).name == "ik"

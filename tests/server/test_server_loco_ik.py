@@ -55,25 +55,29 @@ def test_standing_and_reaching_keeps_the_hands_within_5_cm():
         assert report["tracking_by_link"][hand]["E_l_pos"] <= 0.05, report["tracking_by_link"]
 
 
-def test_a_policy_built_outside_the_loop_drives_it_with_its_own_gains():
+def test_loco_ik_runs_the_network_its_argument_names_with_that_networks_gains():
     pytest.importorskip("holosoma_inference")
-    from policies.ik_policy import IKPolicy
-    from policies.loco_ik import LocoIKCfg, LocoIKPolicy
-    from policies.locomotion import LocomotionCfg
-    from server.errors import ServerError
+    from policies.locomotion import LocomotionCfg, LocomotionNet
+    from server.errors import CommandRejected
+    from server.loop import commands as cmd
 
-    loop = TeleopLoop(LoopCfg(realtime=False, policy="loco-ik", timestep=0.005), FrameStore())
-    policy = LocoIKPolicy(loop.sim.joint_names,
-                          cfg=LocoIKCfg(locomotion=LocomotionCfg(model="fastsac")))
-    policy.gains = (1.5 * policy.gains[0], 2.0 * policy.gains[1])  # not the registry's
-    loop.use_policy(policy)
+    loop = TeleopLoop(LoopCfg(realtime=False, policy="loco-ik:fastsac", timestep=0.005),
+                      FrameStore())
+    # The gains the FastSAC network's own metadata carries, read without the loop.
+    net = LocomotionNet(LocomotionCfg(model="fastsac"))
+    assert loop.policy.net.path == net.path != LocomotionNet(LocomotionCfg(model="ppo")).path
     records = []
     loop.listeners.append(records.append)
     loop.run_lockstep(0.1)
-    legs = policy.gain_mask
-    assert loop.policy is policy and len(records) == 5
-    np.testing.assert_allclose(records[-1].kp[legs], policy.gains[0][legs])
-    np.testing.assert_allclose(records[-1].kd[legs], policy.gains[1][legs])
+    legs = loop.policy.gain_mask
+    assert len(records) == 5
+    names = loop.sim.joint_names
+    expected_kp = np.array([net.kp[net.joint_names.index(names[j])] for j in np.flatnonzero(legs)])
+    np.testing.assert_allclose(records[-1].kp[legs], expected_kp)
     np.testing.assert_array_equal(records[-1].eta[legs], 0.0)  # feedforward on the arms only
-    with pytest.raises(ServerError, match="base mode 'harness'"):
-        loop.use_policy(IKPolicy(loop.sim.model, loop.sim.joint_names))
+    # A network that does not exist is refused, and the loop keeps the one it runs.
+    future = loop.submit(cmd.SetPolicy("loco-ik:no-such-net"))
+    loop.tick()
+    with pytest.raises(CommandRejected, match="no-such-net"):
+        future.result(timeout=1)
+    assert loop.policy.net.cfg.model == "fastsac"
