@@ -45,7 +45,7 @@ def _export_in_background(root, report: dict) -> dict:
     import time
     from pathlib import Path
 
-    from recordings.export_lerobot import ExportCfg, export_lerobot
+    from recordings.dataset.export_lerobot import ExportCfg, export_lerobot
 
     out = Path(root) / "datasets" / time.strftime("lerobot-%Y%m%d-%H%M%S")
     result: dict = {"out": str(out), "state": "exporting"}

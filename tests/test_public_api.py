@@ -7,7 +7,7 @@ import importlib
 import pytest
 
 PACKAGES = ["controller", "sim", "policies", "server", "server.io", "server.loop",
-            "server.operators", "server.cli", "console", "recordings"]
+            "server.operators", "server.cli", "console", "recordings", "recordings.dataset"]
 
 
 @pytest.mark.parametrize("package", PACKAGES)

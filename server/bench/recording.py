@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from recordings.export_lerobot import ExportCfg, export_lerobot
+from recordings.dataset.export_lerobot import ExportCfg, export_lerobot
 from recordings.recorder import Recorder
 from recordings.synthetic_ticks import raw_payload, synthetic_joint_names, synthetic_tick
 

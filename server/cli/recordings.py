@@ -48,7 +48,7 @@ def add_export(commands: argparse._SubParsersAction) -> None:
         import json
         from pathlib import Path
 
-        from recordings.export_lerobot import ExportCfg, export_lerobot
+        from recordings.dataset.export_lerobot import ExportCfg, export_lerobot
 
         size = {}
         if args.video_size is not None:

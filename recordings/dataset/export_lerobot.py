@@ -3,7 +3,7 @@
 Streaming: every episode is read batch by batch, twice (moments and range, then histograms and
 parquet rows); no step holds more than `row_group_rows` frames. The dataset is built in a hidden
 folder next to OUT and renamed into place at the end, so an interrupted export leaves no
-half-written dataset. The layout and features are in `recordings.lerobot_layout`.
+half-written dataset. The layout and features are in `recordings.dataset.lerobot_layout`.
 """
 
 from __future__ import annotations
@@ -19,8 +19,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from recordings.errors import EpisodeNotFoundError, RecordingError
-from recordings.lerobot_layout import (
+from recordings.dataset.lerobot_layout import (
     CODEBASE_VERSION,
     DATA_PATH,
     EPISODES_PATH,
@@ -34,8 +33,9 @@ from recordings.lerobot_layout import (
     next_file,
     to_arrow,
 )
+from recordings.dataset.stats import StreamingStats, aggregate_stats
+from recordings.errors import EpisodeNotFoundError, RecordingError
 from recordings.reader import EpisodeReader, open_episode
-from recordings.stats import StreamingStats, aggregate_stats
 from recordings.storage import episode_dirs
 
 __all__ = ["ExportCfg", "export_lerobot"]
@@ -189,7 +189,7 @@ def export_lerobot(cfg: ExportCfg, progress: bool = True) -> dict:
                    "data/chunk_index": chunk, "data/file_index": file,
                    "dataset_from_index": offset, "dataset_to_index": offset + length}
             if cfg.video:
-                from recordings.video import render_episode_video
+                from recordings.dataset.video import render_episode_video
 
                 path = tmp / VIDEO_PATH.format(video_key=VIDEO_KEY, chunk_index=video_file[0],
                                                file_index=video_file[1])

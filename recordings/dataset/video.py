@@ -1,9 +1,9 @@
 """Render an episode after the fact: the G1 posed from each recorded tick (pelvis pose and joint
 angles), drawn by MuJoCo's offscreen renderer, encoded to MP4 with PyAV.
 
-Rendering runs in a child process (`python -m recordings.video ...`), because MuJoCo picks its
-GL backend once per process from MUJOCO_GL: the parent tries EGL, then OSMesa (or only the
-backend MUJOCO_GL names). The video has one frame per tick at the policy rate, as LeRobot
+Rendering runs in a child process (`python -m recordings.dataset.video ...`), because MuJoCo
+picks its GL backend once per process from MUJOCO_GL: the parent tries EGL, then OSMesa (or only
+the backend MUJOCO_GL names). The video has one frame per tick at the policy rate, as LeRobot
 expects (frame i at i / fps). PyAV is needed only here (`pip install av`), never for recording.
 """
 
@@ -45,7 +45,7 @@ def render_episode_video(episode: Path, out: Path, *, width: int, height: int, f
                        str(Path(__file__).resolve().parents[1]), os.environ.get("PYTHONPATH")]))}
             if backend == "osmesa":
                 env.setdefault("PYOPENGL_PLATFORM", "osmesa")
-            command = [sys.executable, "-m", "recordings.video", str(episode), str(out),
+            command = [sys.executable, "-m", "recordings.dataset.video", str(episode), str(out),
                        "--width", str(width), "--height", str(height), "--fps", str(fps),
                        "--vcodec", vcodec, "--result", str(result_path)]
             if not progress:
@@ -135,7 +135,7 @@ def _render(args: argparse.Namespace) -> None:
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="python -m recordings.video",
+    p = argparse.ArgumentParser(prog="python -m recordings.dataset.video",
                                 description="render one episode to MP4 (used by the exporter)")
     p.add_argument("episode", type=Path)
     p.add_argument("out", type=Path)
