@@ -4,13 +4,13 @@ from __future__ import annotations
 
 import viser
 
-from console.panels.calibration import CalibrationPanel
-from console.panels.header import HeaderPanel
-from console.panels.metrics import MetricsPanel
-from console.panels.recording import RecordingPanel
-from console.panels.source import SourcePanel
-from console.panels.tuning import TuningPanel
-from console.panels.view import ViewPanel
+from console.panels.calibration_panel import CalibrationPanel
+from console.panels.header_panel import HeaderPanel
+from console.panels.metrics_panel import MetricsPanel
+from console.panels.recording_panel import RecordingPanel
+from console.panels.source_panel import SourcePanel
+from console.panels.tuning_panel import TuningPanel
+from console.panels.view_panel import ViewPanel
 from console.session import ClientSession
 
 TABS = (("Calibrate", CalibrationPanel), ("Tune", TuningPanel), ("Latency", MetricsPanel),

@@ -307,7 +307,8 @@ def checkpoint_base_mode(path: str) -> str:
 
 
 def build_checkpoint_policy(sim, argument: str | None) -> CheckpointPolicy:
-    """The registry's builder of `checkpoint:PATH` (policies/registry.py); runs at its own rate."""
+    """The registry's builder of `checkpoint:PATH` (policies/policy_registry.py); the policy runs
+    at its own rate."""
     if not argument:
         raise CheckpointError("checkpoint:PATH needs a path to a .pt or .onnx checkpoint")
     policy = CheckpointPolicy(argument, sim.joint_names)

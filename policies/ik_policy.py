@@ -62,5 +62,5 @@ class IKPolicy(Policy):
 
 
 def build_ik_policy(sim, argument: str | None = None) -> IKPolicy:
-    """The registry's builder of `ik` (policies/registry.py) for the simulated robot `sim`."""
+    """The registry's builder of `ik` (policies/policy_registry.py) for the robot `sim`."""
     return IKPolicy(sim.model, sim.joint_names)

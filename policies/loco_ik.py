@@ -262,7 +262,7 @@ class LocoIKPolicy(Policy):
 
 
 def build_loco_ik_policy(sim, argument: str | None = None) -> LocoIKPolicy:
-    """The registry's builder of `loco-ik[:MODEL]` (policies/registry.py) for the robot `sim`.
+    """The registry's builder of `loco-ik[:MODEL]` (policies/policy_registry.py).
 
     Args:
         sim: The simulated G1.

@@ -15,10 +15,10 @@ import numpy as np
 from fastapi import Depends, FastAPI, HTTPException, Request
 from pydantic import BaseModel, Field
 
-from policies.registry import registered_policies
+from policies.policy_registry import registered_policies
 from server.errors import CommandRejected
 from server.loop import commands as cmd
-from server.operators.registry import registered_sources
+from server.operators.source_registry import registered_sources
 from server.operators.synthetic_operator import MOTIONS
 
 API_VERSION = "1"

@@ -20,7 +20,7 @@ from controller.theory import delay_exact, zoh_delay
 from server.io.ingest import FrameStore, ZenohIngest, load_body_maps
 from server.io.zenoh_config import ZenohCfg
 from server.loop.teleop_loop import LoopCfg, TeleopLoop
-from server.operators.registry import make_stream
+from server.operators.source_registry import make_stream
 from server.operators.streams import ZenohPublisherThread
 from server.operators.synthetic_operator import HumanBody, MotionCfg
 
@@ -70,7 +70,7 @@ class HeadlessCfg:
 
 
 def _stream_for(cfg: HeadlessCfg):
-    """The in-process stream of the source (server/operators/registry.py), None for zenoh."""
+    """The in-process stream of the source (server/operators/source_registry.py), None for zenoh."""
     return make_stream(cfg.loop.source, cfg.operator)
 
 

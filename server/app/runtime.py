@@ -28,7 +28,7 @@ from server.io.ingest import FrameStore, ZenohIngest, load_body_maps
 from server.io.zenoh_config import ZenohCfg
 from server.loop.calibration_store import CalibrationStore
 from server.loop.teleop_loop import LoopCfg, TeleopLoop
-from server.operators.registry import make_stream
+from server.operators.source_registry import make_stream
 from server.operators.streams import ReplayStream, SyntheticStream, ZenohPublisherThread
 from server.operators.synthetic_operator import (
     MOTIONS,
@@ -178,8 +178,8 @@ class TeleopServer:
         self.loop.run_realtime(self._stop.is_set)
 
     def _operator_stream(self):
-        """The in-process stream of the source (server/operators/registry.py), None for zenoh;
-        a synthetic operator's motion can be switched later (`set_motion`)."""
+        """The in-process stream of the source (server/operators/source_registry.py), None for
+        zenoh; a synthetic operator's motion can be switched later (`set_motion`)."""
         stream = make_stream(self.cfg.loop.source, self.cfg.operator)
         if isinstance(stream, SyntheticStream):
             self.operator = stream.operator

@@ -9,9 +9,18 @@ import sys
 from collections.abc import Callable, Sequence
 
 from controller.errors import ControllerError
-from server.cli.dynamics import add_bench_impedance, add_calibrate_impedance, add_experiment
+from server.cli.dynamics_commands import (
+    add_bench_impedance,
+    add_calibrate_impedance,
+    add_experiment,
+)
 from server.cli.generate import UsageError, given
-from server.cli.recordings import add_bench_recording, add_episodes, add_export, add_replay_compare
+from server.cli.recording_commands import (
+    add_bench_recording,
+    add_episodes,
+    add_export,
+    add_replay_compare,
+)
 from server.errors import ServerError
 from sim.errors import SimError
 
@@ -28,7 +37,7 @@ def _add_bench(commands: argparse._SubParsersAction) -> None:
     m.add_argument("--frames", type=int, help="frames to map (120 Hz motion)")
 
     def run(args: argparse.Namespace) -> int:
-        from server.bench.mapping import run_mapping_benchmark
+        from server.bench.mapping_bench import run_mapping_benchmark
         from server.io.json_out import write_json
 
         write_json(run_mapping_benchmark(**given(args, frames="frames")), args.json)
@@ -46,7 +55,7 @@ def _add_bench(commands: argparse._SubParsersAction) -> None:
     pol.add_argument("--calls", type=int, help="timed calls per case")
 
     def run_policy(args: argparse.Namespace) -> int:
-        from server.bench.policy import run_policy_benchmark
+        from server.bench.policy_bench import run_policy_benchmark
         from server.io.json_out import write_json
 
         write_json(run_policy_benchmark(**given(args, calls="calls")), args.json)
@@ -63,7 +72,7 @@ def _add_bench(commands: argparse._SubParsersAction) -> None:
     loco.add_argument("--motions", nargs="*", default=None, help="default: all")
 
     def run_loco(args: argparse.Namespace) -> int:
-        from server.bench.loco_ik import run_loco_benchmark
+        from server.bench.loco_ik_bench import run_loco_benchmark
         from server.io.json_out import write_json
 
         write_json(run_loco_benchmark(args.motions, **given(
@@ -81,7 +90,7 @@ def _add_bench_server(benches: argparse._SubParsersAction) -> None:
                    help="also run this many minutes in real time, sampling resident memory")
 
     def run(args: argparse.Namespace) -> int:
-        from server.bench.server_realtime import run_server_benchmark
+        from server.bench.server_bench import run_server_benchmark
         from server.io.json_out import write_json
 
         write_json(run_server_benchmark(**given(args, duration_s="duration",
@@ -102,7 +111,7 @@ def _add_bench_ingest(benches: argparse._SubParsersAction) -> None:
                    help="skip the latency test with the publisher in a child process")
 
     def run(args: argparse.Namespace) -> int:
-        from server.bench.ingest import run_ingest_benchmark
+        from server.bench.ingest_bench import run_ingest_benchmark
         from server.io.json_out import write_json
 
         write_json(run_ingest_benchmark(**given(args, frames="frames", latency_s="latency_s"),
@@ -120,7 +129,7 @@ def _add_bench_console(benches: argparse._SubParsersAction) -> None:
     p.add_argument("--timestep", type=float, help="physics step dt_sim in s")
 
     def run(args: argparse.Namespace) -> int:
-        from server.bench.console import run_console_benchmark
+        from server.bench.console_bench import run_console_benchmark
         from server.io.json_out import write_json
 
         write_json(run_console_benchmark(**given(args, duration_s="duration",
@@ -135,10 +144,11 @@ def _add_bench_console(benches: argparse._SubParsersAction) -> None:
 # `extremcontrol --help` loads none of them.
 GENERATED: dict[str, tuple[str, str]] = {
     "serve": ("run the teleoperation server (console + API), or --headless with a report",
-              "server.cli.serve"),
-    "stand": ("headless G1 standing under the PD law, state each second", "server.cli.stand"),
+              "server.cli.serve_command"),
+    "stand": ("headless G1 standing under the PD law, state each second",
+              "server.cli.stand_command"),
     "publish": ("reference publisher: a synthetic or replayed operator streaming poses over "
-                "zenoh", "server.cli.publish"),
+                "zenoh", "server.cli.publish_command"),
 }
 
 

@@ -15,7 +15,7 @@ from controller.mapping import CartesianMapping
 from server.errors import CommandRejected, ServerError
 from server.loop import commands as cmd
 from server.loop.calibration_store import CalibrationStore
-from server.loop.policy_registry import policy_base_mode
+from server.loop.policy_building import policy_base_mode
 from server.loop.status import calibration_summary
 from server.loop.tuning import updated
 

@@ -34,7 +34,7 @@ from server.loop import commands as cmd
 from server.loop.calibration_store import CalibrationStore
 from server.loop.command_handling import LoopCommands
 from server.loop.latency import LatencyTracker
-from server.loop.policy_registry import make_policy, policy_base_mode
+from server.loop.policy_building import make_policy, policy_base_mode
 from server.loop.safety import SafetyCfg, SafetyMonitor
 from server.loop.snapshot import Snapshot
 from server.loop.status import LoopStatus
@@ -54,11 +54,12 @@ class LoopCfg:
     Attributes:
         timestep: Physics step dt_sim [s]; the PD law runs every step.
         policy_hz: Policy rate [Hz]; the decimation is 1 / (policy_hz · timestep).
-        policy: The policy, by its registered name (policies/registry.py): "ik", "loco-ik" or
+        policy: The policy, by its registered name (policies/policy_registry.py): "ik", "loco-ik" or
             "checkpoint:PATH".
         base_mode: Override the policy's base mode ("free", "fixed", "harness").
-        source: The operator source whose frames drive the robot (server/operators/registry.py):
-            "synthetic", "replay:FILE" or the id of a source published over zenoh.
+        source: The operator source whose frames drive the robot
+            (server/operators/source_registry.py): "synthetic", "replay:FILE" or the id of a
+            source published over zenoh.
         omega_n: Natural frequency of the gains [rad/s].
         zeta: Damping ratio of the gains.
         eta: Feedforward ratio of the directly driven joints (all groups).

@@ -336,7 +336,7 @@ class ZenohPublisherThread:
 
 
 def build_synthetic_stream(argument: str | None, operator) -> SyntheticStream:
-    """The registry's builder of `synthetic` (server/operators/registry.py).
+    """The registry's builder of `synthetic` (server/operators/source_registry.py).
 
     Args:
         argument: Unused (the source takes none).

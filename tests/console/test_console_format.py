@@ -13,8 +13,8 @@ from console.format import (
     stage_table,
     status_line,
 )
-from console.panels.recording import episodes_markdown
-from console.panels.tuning import in_force, indirect_label, staged_changes
+from console.panels.recording_panel import episodes_markdown
+from console.panels.tuning_panel import in_force, indirect_label, staged_changes
 from controller.calibration import calibrate
 from server.io.stream_health import StreamHealth
 from server.loop.status import calibration_summary

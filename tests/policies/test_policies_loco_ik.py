@@ -1,6 +1,6 @@
 """`loco-ik` in free base: the holosoma net on legs and waist, arm IK on the mapped hands.
 
-Headless, through the server's own loop in lock-step (`server.bench.loco_ik.run_motion`: the
+Headless, through the server's own loop in lock-step (`server.bench.loco_ik_bench.run_motion`: the
 synthetic operator streamed into `TeleopLoop`, which calibrates the Cartesian mapping on the G1's
 calibration pose and teleoperates with the product's gains and compensation). Thresholds are the
 issue's (the paper's robot reached E_pos 0.07-0.34 m). Errors are computed with
@@ -18,7 +18,7 @@ pytest.importorskip("holosoma_inference")
 from policies.arm_ik import ArmIK  # noqa: E402
 from policies.base import PolicyInput, RobotState  # noqa: E402
 from policies.loco_ik import LocoIKPolicy  # noqa: E402
-from server.bench.loco_ik import run_motion, support_switches  # noqa: E402
+from server.bench.loco_ik_bench import run_motion, support_switches  # noqa: E402
 from server.io.ingest import FrameStore  # noqa: E402
 from server.loop.teleop_loop import LoopCfg, TeleopLoop  # noqa: E402
 from sim import G1ModelCfg, G1Sim, build_g1_model, g1  # noqa: E402

@@ -6,10 +6,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from console.panels.source import _policy_choices
+from console.panels.source_panel import _policy_choices
 from policies.base import Policy, PolicyOutput
-from policies.registry import _REGISTRY as POLICY_TABLE
-from policies.registry import (
+from policies.policy_registry import _REGISTRY as POLICY_TABLE
+from policies.policy_registry import (
     PolicySpec,
     UnknownPolicyError,
     make_policy,
@@ -23,8 +23,8 @@ from server.app.headless import HeadlessCfg, run_headless
 from server.errors import CommandRejected, ServerError
 from server.io.ingest import FrameStore
 from server.loop.teleop_loop import LoopCfg, TeleopLoop
-from server.operators.registry import _REGISTRY as SOURCE_TABLE
-from server.operators.registry import (
+from server.operators.source_registry import _REGISTRY as SOURCE_TABLE
+from server.operators.source_registry import (
     SourceSpec,
     make_stream,
     register_source,
@@ -120,7 +120,7 @@ def test_a_bad_policy_name_is_refused_with_every_choice(name):
 
 
 def test_the_loop_refuses_an_unknown_policy_naming_the_registered_ones():
-    from server.loop.policy_registry import policy_base_mode as loop_base_mode
+    from server.loop.policy_building import policy_base_mode as loop_base_mode
 
     with pytest.raises(CommandRejected) as info:
         loop_base_mode("nope")

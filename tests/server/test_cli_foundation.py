@@ -8,7 +8,7 @@ import json
 import numpy as np
 
 from server.app.stand import StandCfg, run_stand
-from server.bench.mapping import run_mapping_benchmark
+from server.bench.mapping_bench import run_mapping_benchmark
 from server.cli.main import main
 
 

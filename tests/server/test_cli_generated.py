@@ -21,9 +21,9 @@ from server.app.runtime import ServeCfg
 from server.app.stand import StandCfg
 from server.cli.generate import UsageError, attribute_docs
 from server.cli.main import main
-from server.cli.publish import parse_publish
-from server.cli.serve import serve_configs
-from server.cli.stand import stand_config
+from server.cli.publish_command import parse_publish
+from server.cli.serve_command import serve_configs
+from server.cli.stand_command import stand_config
 from server.io.ingest import FrameStore, load_body_maps
 from server.io.replay_format import ReplayWriter
 from server.loop.safety import SafetyCfg

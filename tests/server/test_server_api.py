@@ -120,8 +120,8 @@ def test_a_replay_file_becomes_a_source(api, tmp_path):
 
 
 def test_the_registry_endpoint_lists_what_the_server_can_run(api):
-    from policies.registry import policy_usages
-    from server.operators.registry import registered_sources
+    from policies.policy_registry import policy_usages
+    from server.operators.source_registry import registered_sources
     from server.operators.synthetic_operator import MOTIONS
 
     listed = api.get("/api/registry").json()

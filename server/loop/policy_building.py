@@ -1,12 +1,12 @@
-"""The loop's view of the policy registry (policies/registry.py): the same names, with every
+"""The loop's view of the policy registry (policies/policy_registry.py): the same names, with every
 refusal as a CommandRejected whose message says what to choose instead."""
 
 from __future__ import annotations
 
 from policies.errors import PolicyError
-from policies.registry import make_policy as _make_policy
-from policies.registry import policy_base_mode as _policy_base_mode
-from policies.registry import policy_spec
+from policies.policy_registry import make_policy as _make_policy
+from policies.policy_registry import policy_base_mode as _policy_base_mode
+from policies.policy_registry import policy_spec
 from server.errors import CommandRejected
 from sim.simulation import G1Sim
 

@@ -7,16 +7,16 @@ from __future__ import annotations
 import viser
 
 from console.session import Panel
-from policies.registry import registered_policies
+from policies.policy_registry import registered_policies
 from server.loop import commands as cmd
-from server.operators.registry import registered_sources
+from server.operators.source_registry import registered_sources
 from server.operators.synthetic_operator import MOTIONS
 
 NO_SOURCE = "(none seen)"
 
 
 def _policy_choices() -> tuple[str, ...]:
-    """The registered policies by name (policies/registry.py)."""
+    """The registered policies by name (policies/policy_registry.py)."""
     return tuple(spec.name for spec in registered_policies())
 
 

@@ -47,7 +47,7 @@ def add_calibrate_impedance(commands: argparse._SubParsersAction) -> None:
                    help="also write a summary (per joint, timing) as JSON ('-' for stdout)")
 
     def run(args: argparse.Namespace) -> int:
-        from server.bench.impedance import calibration_summary
+        from server.bench.impedance_bench import calibration_summary
         from server.io.json_out import write_json
         from sim.impedance import (
             ImpedanceCalibrationCfg,
@@ -205,7 +205,7 @@ def add_bench_impedance(benches: argparse._SubParsersAction) -> None:
     p.add_argument("--skip-delay", action="store_true")
 
     def run(args: argparse.Namespace) -> int:
-        from server.bench.impedance import run_impedance_benchmark
+        from server.bench.impedance_bench import run_impedance_benchmark
         from server.io.json_out import write_json
 
         write_json(run_impedance_benchmark(calibration=not args.skip_calibration,

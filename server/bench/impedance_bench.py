@@ -34,7 +34,7 @@ def _timed(fn):
 
 def run_impedance_benchmark(calibration: bool = True, delay: bool = True) -> dict[str, object]:
     """Run and time both jobs; returns the JSON-ready result."""
-    from server.bench.mapping import machine_info
+    from server.bench.mapping_bench import machine_info
     from sim.delay_experiment import DelayExperimentCfg, run_delay_experiment
     from sim.impedance import ImpedanceCalibrationCfg, calibrate_impedance
 

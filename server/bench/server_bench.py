@@ -16,7 +16,7 @@ import time
 
 from controller.theory import zoh_delay
 from server.app.headless import HeadlessCfg, OperatorCfg, run_headless
-from server.bench.mapping import machine_info
+from server.bench.mapping_bench import machine_info
 from server.io.zenoh_config import ZenohCfg, free_tcp_endpoint
 from server.loop.teleop_loop import LoopCfg
 from server.operators.synthetic_operator import MotionCfg

@@ -20,7 +20,7 @@ def add_bench_recording(benches: argparse._SubParsersAction) -> None:
                    help="seconds of the paced 50 Hz runs (with and without recording)")
 
     def run_recording(args: argparse.Namespace) -> int:
-        from server.bench.recording import run_recording_benchmark
+        from server.bench.recording_bench import run_recording_benchmark
         from server.io.json_out import write_json
 
         write_json(run_recording_benchmark(**given(args, ticks="ticks", paced_s="paced_s")),

@@ -18,7 +18,7 @@ import time
 
 import numpy as np
 
-from server.bench.mapping import machine_info
+from server.bench.mapping_bench import machine_info
 from server.io.ingest import FrameStore, ZenohIngest
 from server.io.wire import decode
 from server.io.zenoh_config import ZenohCfg, free_tcp_endpoint

@@ -34,13 +34,13 @@ PROG = "extremcontrol serve"
 
 
 def _policy_help() -> str:
-    from policies.registry import policy_usages
+    from policies.policy_registry import policy_usages
 
     return f"The policy: {' | '.join(policy_usages())}."
 
 
 def _source_help() -> str:
-    from server.operators.registry import source_usages
+    from server.operators.source_registry import source_usages
 
     return f"The operator source whose frames drive the robot: {' | '.join(source_usages())}."
 
