@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import importlib
-import os
 import sys
 from collections.abc import Callable, Sequence
 
@@ -175,9 +174,6 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    # Offscreen rendering (calibration picture, video export) on a machine without a display:
-    # EGL unless the user chose otherwise. Set before anything creates a GL context.
-    os.environ.setdefault("MUJOCO_GL", "egl")
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv and argv[0] in GENERATED:
         command = argv[0]
