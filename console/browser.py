@@ -5,6 +5,7 @@ Chromium: no browser is ever downloaded).
 from __future__ import annotations
 
 import os
+from pathlib import Path
 
 CHROMIUM = os.environ.get("EXTREMCONTROL_CHROMIUM", "/usr/bin/chromium")
 # Software WebGL (SwiftShader) where there is no GPU; no sandbox inside containers.
@@ -19,6 +20,26 @@ def launch_chromium(playwright, **kwargs):
                                 "or set EXTREMCONTROL_CHROMIUM")
     return playwright.chromium.launch(executable_path=CHROMIUM, args=list(CHROMIUM_ARGS),
                                       headless=True, **kwargs)
+
+
+def descendants(root: int) -> list[int]:
+    """Processes started (directly or not) by process `root` (Linux /proc): this run's browser
+    and its driver, not someone else's."""
+    parents = {}
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                stat = (entry / "stat").read_text().rsplit(")", 1)[1].split()
+                parents[int(entry.name)] = int(stat[1])
+            except (OSError, IndexError, ValueError):
+                pass
+    found, frontier = [], [root]
+    while frontier:
+        parent = frontier.pop()
+        children = [pid for pid, ppid in parents.items() if ppid == parent]
+        found += children
+        frontier += children
+    return found
 
 
 def wait_for_console(page, timeout_s: float = 120.0) -> None:

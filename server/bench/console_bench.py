@@ -44,25 +44,6 @@ def _cpu_s(pids: list[int]) -> float:
     return total
 
 
-def _descendants(root: int) -> list[int]:
-    """Processes started (directly or not) by `root`: this run's browser, not someone else's."""
-    parents = {}
-    for entry in Path("/proc").iterdir():
-        if entry.name.isdigit():
-            try:
-                stat = (entry / "stat").read_text().rsplit(")", 1)[1].split()
-                parents[int(entry.name)] = int(stat[1])
-            except (OSError, IndexError, ValueError):
-                pass
-    found, frontier = [], [root]
-    while frontier:
-        parent = frontier.pop()
-        children = [pid for pid, ppid in parents.items() if ppid == parent]
-        found += children
-        frontier += children
-    return found
-
-
 def _realtime_threads(pids: list[int]) -> int:
     """How many threads of these processes run a real-time policy (the browser's: should be 0)."""
     count = 0
@@ -161,7 +142,7 @@ def run_console_benchmark(duration_s: float = 30.0, timestep: float = 0.001,
     """Both phases; returns the JSON-able result."""
     from playwright.sync_api import sync_playwright
 
-    from console.browser import launch_chromium, wait_for_console
+    from console.browser import descendants, launch_chromium, wait_for_console
     from server.app.runtime import ServeCfg, TeleopServer
     from server.io.zenoh_config import ZenohCfg, free_tcp_endpoint
     from server.loop import LoopCfg
@@ -200,7 +181,7 @@ def run_console_benchmark(duration_s: float = 30.0, timestep: float = 0.001,
                 wait_for_console(page)
                 result["console_load_s"] = round(time.monotonic() - started, 1)
                 time.sleep(settle_s)
-                pids = _descendants(os.getpid())
+                pids = descendants(os.getpid())
                 result["one_browser"] = _phase(server, clock, duration_s, "one browser",
                                                extra_pids=pids)
                 if realtime:
