@@ -13,7 +13,7 @@ import time
 import numpy as np
 
 
-def calibration_summary(results) -> dict[str, object]:
+def impedance_summary(results) -> dict[str, object]:
     """JSON-ready summary of `ImpedanceCalibration`s (per joint for each, and timing)."""
     out = []
     for r in results:

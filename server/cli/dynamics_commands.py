@@ -47,7 +47,7 @@ def add_calibrate_impedance(commands: argparse._SubParsersAction) -> None:
                    help="also write a summary (per joint, timing) as JSON ('-' for stdout)")
 
     def run(args: argparse.Namespace) -> int:
-        from server.bench.impedance_bench import calibration_summary
+        from server.bench.impedance_bench import impedance_summary
         from server.io.json_out import write_json
         from sim.impedance import (
             ImpedanceCalibrationCfg,
@@ -79,9 +79,9 @@ def add_calibrate_impedance(commands: argparse._SubParsersAction) -> None:
             save_gains(gains_from_calibration(result), out)
         if args.plot:
             plot_calibration(results, args.plot)
-        summary = calibration_summary(results)
+        summary = impedance_summary(results)
         for result, out in written.values():
-            _print_calibration(calibration_summary([result]), out)
+            _print_calibration(impedance_summary([result]), out)
         for c in summary["calibrations"]:
             state = "converged" if c["converged"] else "NOT converged"
             print(f"ω_n {c['omega_n']:g}, seed {c['seed']}: {state} after {c['sweeps']} sweeps, "
