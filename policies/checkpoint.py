@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 import os
+import stat
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -184,11 +185,16 @@ def load_checkpoint(path: str | os.PathLike, joint_names: Sequence[str],
 
     Raises:
         FileNotFoundError: If there is no such file.
-        CheckpointError: Listing every difference, one per line.
+        CheckpointError: If it is not a regular file (a FIFO, a directory or a device, which a
+            runtime would block on or misread); else listing every difference, one per line.
     """
     path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"no checkpoint at {path}")
+    try:
+        mode = os.stat(path).st_mode
+    except FileNotFoundError:
+        raise FileNotFoundError(f"no checkpoint at {path}") from None
+    if not stat.S_ISREG(mode):
+        raise CheckpointError(f"{path} is not a regular file")
     if path.suffix not in _SUFFIXES:
         raise CheckpointError(f"{path.name}: a checkpoint is a .pt (TorchScript) or .onnx file")
     raw, run = (_onnx_runner if path.suffix == ".onnx" else _torch_runner)(path, threads)

@@ -11,6 +11,7 @@ import signal
 import sys
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -146,7 +147,7 @@ class TeleopServer:
         self.loop.status_extras["recording"] = self.recorder.status
         self.loop.status_extras["motion"] = lambda: (
             self.operator.motion.motion if getattr(self, "operator", None) else None)
-        self.loop.source_handler = self.start_replay
+        self.loop.source_handler = self.prepare_replay
         self.loop.replay_supported = True
         self.loop.status_extras["replay_error"] = lambda: self.replay_error
         self.loop.status_extras["scheduling"] = lambda: {
@@ -198,16 +199,24 @@ class TeleopServer:
         return {"motion": motion}
 
     def start_replay(self, path: str) -> str:
-        """Publish a replay file over zenoh like a streamer; returns the source id it will use.
+        """Publish a replay file over zenoh like a streamer; returns the source id it will use."""
+        source, start = self.prepare_replay(path)
+        start()
+        return source
 
-        Called by the loop (a SetSource("replay:FILE") command), so only the cheap checks run
-        here; reading the file and starting its publisher happen on a thread of their own.
+    def prepare_replay(self, path: str) -> tuple[str, Callable[[], None]]:
+        """Check a replay file; returns the source id it will publish as and `start()`, which
+        starts publishing it.
+
+        The loop's `source_handler` (a SetSource("replay:FILE") command): this part touches the
+        file (a regular file only: a FIFO would block the open) and runs on the loop's worker
+        thread; `start()` runs in the loop thread once the switch takes effect, and only starts a
+        thread of its own, which reads the file and publishes it.
         """
         from server.io.replay_format import read_replay_header
 
-        read_replay_header(path)  # ValueError / OSError: not a replay file
+        read_replay_header(path)  # ValueError / OSError: not a replay file, not a regular file
         source = "replay_" + re.sub(r"[^A-Za-z0-9_.-]", "_", Path(path).stem)[:56]
-        self.replay_error = ""
 
         def run() -> None:
             try:
@@ -222,8 +231,11 @@ class TeleopServer:
             except Exception as exc:  # noqa: BLE001 - reported in the status
                 self.replay_error = f"{path}: {type(exc).__name__}: {exc}"
 
-        threading.Thread(target=run, name="replay-start", daemon=True).start()
-        return source
+        def start() -> None:
+            self.replay_error = ""
+            threading.Thread(target=run, name="replay-start", daemon=True).start()
+
+        return source, start
 
     def _spawn(self, name: str, target) -> None:
         thread = threading.Thread(target=target, name=name, daemon=True)

@@ -15,6 +15,7 @@ import base64
 import json
 import os
 import re
+import stat
 import threading
 import time
 from collections.abc import Iterator
@@ -97,10 +98,28 @@ class ReplayWriter:
         self.close()
 
 
+def _open_regular(path):
+    """`path` opened for reading in binary; ValueError "... is not a regular file" for a FIFO, a
+    directory or a device. Checked before opening, and again on the open file, which is opened
+    with O_NONBLOCK so that a FIFO (or one swapped in meanwhile) never blocks the open."""
+    if not stat.S_ISREG(os.stat(path).st_mode):
+        raise ValueError(f"{path} is not a regular file")
+    fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK)
+    try:
+        if not stat.S_ISREG(os.fstat(fd).st_mode):
+            raise ValueError(f"{path} is not a regular file")
+        os.set_blocking(fd, True)
+        return os.fdopen(fd, "rb")
+    except BaseException:
+        os.close(fd)
+        raise
+
+
 def read_replay_header(path) -> dict:
-    """The header object of a replay file; ValueError when it is not one."""
-    with open(path, "rb") as f:
-        first = f.readline()
+    """The header object of a replay file; ValueError when it is not one (or not a regular
+    file)."""
+    with _open_regular(path) as f:
+        first = f.readline(1 << 20)  # a header is one short line; do not read a whole file
     try:
         header = json.loads(first)
     except ValueError:
@@ -136,7 +155,7 @@ def read_replay(path) -> Iterator[tuple[int, bytes]]:
     before the last raises ValueError naming it.
     """
     read_replay_header(path)
-    with open(path, "rb") as f:
+    with _open_regular(path) as f:
         f.readline()
         pending: tuple[int, bytes] | None = None
         for number, raw in enumerate(f, start=2):

@@ -2,12 +2,16 @@
 
 A mixin of TeleopLoop (see server/loop/teleop_loop.py). Commands are drained at the top of a
 tick, in the loop thread; each answers through its Future with a result dict or the
-CommandRejected that says why nothing changed. No command may kill the loop.
+CommandRejected that says why nothing changed. No command may kill the loop, and none may stall
+it: what needs the disk, the network or a rebuild runs on a worker thread (`cmd.Deferred`).
 """
 
 from __future__ import annotations
 
-from dataclasses import replace
+import time
+from concurrent.futures import Future
+from dataclasses import dataclass, replace
+from pathlib import Path
 
 from controller.calibration import MappingCalibration, calibrate
 from controller.errors import CalibrationError
@@ -15,28 +19,125 @@ from controller.mapping import CartesianMapping
 from server.errors import CommandRejected, ServerError
 from server.loop import commands as cmd
 from server.loop.calibration_store import CalibrationStore
-from server.loop.policy_building import policy_base_mode
+from server.loop.policy_building import policy_spec_or_refuse
 from server.loop.status import calibration_summary
 from server.loop.tuning import updated
 
+# At most this many commands prepare off the loop thread at once; more are refused (a client
+# cannot pile up threads and simulations without bound).
+MAX_IN_FLIGHT = 4
+
+
+@dataclass
+class _InFlight:
+    """A deferred command between its steps: `work` is the Future of its current off-loop step,
+    `claimed` whether the loop has claimed it (its commit step then runs)."""
+
+    pending: cmd._Pending
+    deferred: cmd.Deferred
+    work: Future
+    claimed: bool = False
+
 
 class LoopCommands:
-    """Command handling of a TeleopLoop."""
+    """Command handling of a TeleopLoop.
+
+    A command that needs the file system, the network, a child process or heavy construction
+    (a policy switch, a replay, saving or loading a calibration) is a `cmd.Deferred`: its work
+    runs on a worker thread while the loop keeps ticking, and the loop only swaps the result
+    in at the top of a later tick, where the command's Future resolves. Every other command is
+    applied at once. In lock-step the loop waits for the worker in the same tick, so runs stay
+    deterministic (simulated time does not move meanwhile).
+    """
 
     def _apply_commands(self) -> None:
-        answers = []
+        start_ns = time.perf_counter_ns()
+        answers: list = []
+        worked = self._advance_in_flight(answers)
         for pending in self.commands.drain():
-            if not cmd.claim(pending.future):
+            worked = True
+            if pending.future.cancelled():
                 continue  # the sender timed out and cancelled it: it must not take effect
             try:
+                deferred = self._deferred(pending.command)
+            except Exception as exc:  # noqa: BLE001 - a refusal before anything started
+                if cmd.claim(pending.future):
+                    answers.append((pending.future, None, self._rejection(pending, exc)))
+                continue
+            if deferred is not None:
+                self._start_in_flight(pending, deferred, answers)
+                continue
+            if not cmd.claim(pending.future):
+                continue
+            try:
                 answers.append((pending.future, self._apply(pending.command), None))
-            except (CommandRejected, CalibrationError) as exc:
-                answers.append((pending.future, None, CommandRejected(str(exc))))
             except Exception as exc:  # noqa: BLE001 - no command may kill the loop
+                answers.append((pending.future, None, self._rejection(pending, exc)))
+        if not self.cfg.realtime:
+            while self._in_flight:  # lock-step: finish them in this tick
+                self._in_flight[0].work.exception()  # waits, raises nothing
+                self._advance_in_flight(answers)
+        if answers:
+            self._publish_and_answer(answers)
+        if worked:
+            elapsed_ms = (time.perf_counter_ns() - start_ns) * 1e-6
+            self.command_times_ms.append(elapsed_ms)
+            self.command_time_max_ms = max(self.command_time_max_ms, elapsed_ms)
+
+    @staticmethod
+    def _rejection(pending: cmd._Pending, exc: BaseException) -> CommandRejected:
+        if isinstance(exc, (CommandRejected, CalibrationError)):
+            return exc if isinstance(exc, CommandRejected) else CommandRejected(str(exc))
+        return CommandRejected(
+            f"{type(pending.command).__name__} failed: {type(exc).__name__}: {exc}")
+
+    def _start_in_flight(self, pending: cmd._Pending, deferred: cmd.Deferred, answers) -> None:
+        if len(self._in_flight) >= MAX_IN_FLIGHT:
+            if cmd.claim(pending.future):
                 answers.append((pending.future, None, CommandRejected(
-                    f"{type(pending.command).__name__} failed: {type(exc).__name__}: {exc}")))
-        if not answers:
+                    f"the loop is still preparing {len(self._in_flight)} commands (a policy, "
+                    "a replay or a calibration file): try again when they are done")))
             return
+        self._in_flight.append(_InFlight(pending, deferred, cmd.run_off_loop(deferred.prepare)))
+
+    def _advance_in_flight(self, answers) -> bool:
+        """Take every deferred command whose off-loop step has finished one step further, in
+        submission order among those finished; True if any moved."""
+        moved = False
+        still: list[_InFlight] = []
+        for item in self._in_flight:
+            if not item.work.done():
+                still.append(item)
+                continue
+            moved = True
+            future, deferred = item.pending.future, item.deferred
+            error = item.work.exception()
+            if error is not None:
+                if item.claimed or cmd.claim(future):
+                    answers.append((future, None, self._rejection(item.pending, error)))
+                continue
+            prepared = item.work.result()
+            if not item.claimed:
+                if not cmd.claim(future):  # cancelled while it was prepared: drop it
+                    if deferred.discard is not None:
+                        cmd.run_off_loop(lambda d=deferred.discard, p=prepared: d(p),
+                                         name="loop-discard")
+                    continue
+                item.claimed = True
+                if deferred.commit is not None:
+                    item.work = cmd.run_off_loop(lambda c=deferred.commit, p=prepared: c(p),
+                                                 name="loop-commit")
+                    still.append(item)
+                    continue
+            try:
+                answers.append((future, deferred.install(prepared), None))
+            except Exception as exc:  # noqa: BLE001 - no command may kill the loop
+                answers.append((future, None, self._rejection(item.pending, exc)))
+        self._in_flight = still
+        return moved
+
+    def _publish_and_answer(self, answers) -> None:
+        self.commands_applied += len(answers)
         # Publish the new state before answering, so whoever reads the status right after the
         # answer sees what the commands did.
         self._status_dirty = True
@@ -50,6 +151,103 @@ class LoopCommands:
         for future, result, error in answers:
             cmd.resolve(future, result, error)
 
+    def _deferred(self, command: cmd.Command) -> cmd.Deferred | None:
+        """The off-loop plan of `command`, or None if it is applied at once. Runs in the loop
+        thread before the command is claimed, so it changes nothing; it may refuse at once
+        (CommandRejected) where a cheap check in memory suffices."""
+        handler = self.deferred_handlers.get(type(command))
+        if handler is not None:
+            return handler(command)
+        if isinstance(command, cmd.SetPolicy):
+            policy_spec_or_refuse(command.policy)  # an unknown name needs no worker
+            return cmd.Deferred(prepare=lambda: self._prepare_build(command.policy),
+                                install=self._install_policy)
+        if isinstance(command, cmd.SetSource) and command.source.startswith("replay:"):
+            return self._replay_plan(command.source)
+        if isinstance(command, cmd.SaveCalibration):
+            store = self._store()
+            store.check_name(command.name)
+            calibration = self.calibration
+            if calibration is None:
+                raise CommandRejected("nothing to save: calibrate first")
+
+            def saved(path: Path) -> dict:
+                if self.calibration is calibration:  # not replaced while it was written
+                    self.calibration_name = command.name
+                return {"saved": str(path)}
+
+            return cmd.Deferred(prepare=lambda: store.prepare_save(command.name, calibration),
+                                commit=store.commit_save, discard=store.abandon_save,
+                                install=saved)
+        if isinstance(command, cmd.LoadCalibration):
+            store = self._store()
+            store.check_name(command.name)
+
+            def loaded(calibration: MappingCalibration) -> dict:
+                self._set_calibration(calibration, command.name)
+                return calibration_summary(calibration)
+
+            return cmd.Deferred(prepare=lambda: store.load(command.name), install=loaded)
+        if (isinstance(command, cmd.Calibrate) and command.operator
+                and self.calibrations is not None):
+            return self._calibrate_and_save_plan(command.operator)
+        return None
+
+    def _install_policy(self, built) -> dict:
+        self._install_build(built)
+        return {"policy": self.policy.name, "base_mode": self.base_mode}
+
+    def _replay_plan(self, source: str) -> cmd.Deferred:
+        handler = self.source_handler
+        if handler is None:
+            raise CommandRejected("this server cannot replay files")
+        path = source.removeprefix("replay:")
+
+        def prepare():
+            try:
+                return handler(path)
+            except (OSError, ValueError, ServerError) as exc:
+                raise CommandRejected(f"cannot replay {source}: {exc}") from None
+
+        def install(prepared) -> dict:
+            # The handler returns (source id, start) to start publishing only once the switch
+            # takes effect, or just the id of a stream it has started.
+            source_id, start = prepared if isinstance(prepared, tuple) else (prepared, None)
+            if start is not None:
+                start()
+            self.source = source_id
+            self._last_seq = None
+            self._first_capture_ns = None
+            return {"source": self.source}
+
+        return cmd.Deferred(prepare=prepare, install=install)
+
+    def _calibrate_and_save_plan(self, operator: str) -> cmd.Deferred:
+        store = self._store()
+        store.check_name(operator)  # refuse before changing anything
+        calibration = self._calibration_from_stream()
+
+        def install(path: Path) -> dict:
+            self._set_calibration(calibration, operator)
+            return {**calibration_summary(calibration), "saved": str(path)}
+
+        return cmd.Deferred(prepare=lambda: store.prepare_save(operator, calibration),
+                            commit=store.commit_save, discard=store.abandon_save,
+                            install=install)
+
+    def _calibration_from_stream(self) -> MappingCalibration:
+        """A calibration from the active source's newest frame; refuses a missing or stale
+        stream, or an operator not in the pose (CalibrationError)."""
+        frame = self.store.latest(self.source)
+        if frame is None:
+            raise CommandRejected(f"no frames from source {self.source!r}: is the streamer "
+                                  "running and mapped to all six links?")
+        age_s = (self.clock_ns() - frame.receive_ns) * 1e-9
+        if age_s > self.cfg.safety.stale_after_s:
+            raise CommandRejected(f"the newest frame from {self.source!r} is {age_s:.1f} s "
+                                  "old: calibrate on a live stream")
+        return calibrate(frame.positions, frame.quats, self.robot_pose)
+
     def _apply(self, command: cmd.Command):
         handler = self.command_handlers.get(type(command))
         if handler is not None:
@@ -59,44 +257,10 @@ class LoopCommands:
             self.tuning = updated(self.tuning, **fields)
             self._kp, self._kd, self._eta = self.gains.compute(self.tuning)
             return self.tuning.as_dict()
-        if isinstance(command, cmd.Calibrate):
-            frame = self.store.latest(self.source)
-            if frame is None:
-                raise CommandRejected(f"no frames from source {self.source!r}: is the streamer "
-                                      "running and mapped to all six links?")
-            age_s = (self.clock_ns() - frame.receive_ns) * 1e-9
-            if age_s > self.cfg.safety.stale_after_s:
-                raise CommandRejected(f"the newest frame from {self.source!r} is {age_s:.1f} s "
-                                      "old: calibrate on a live stream")
-            if command.operator and self.calibrations is not None:
-                self.calibrations.check_name(command.operator)  # refuse before changing anything
-            calibration = calibrate(frame.positions, frame.quats, self.robot_pose)
-            self._set_calibration(calibration, command.operator)
-            summary = calibration_summary(calibration)
-            if command.operator and self.calibrations is not None:
-                summary["saved"] = str(self.calibrations.save(command.operator, calibration))
-            return summary
-        if isinstance(command, cmd.SaveCalibration):
-            if self.calibration is None:
-                raise CommandRejected("nothing to save: calibrate first")
-            path = self._store().save(command.name, self.calibration)
-            self.calibration_name = command.name
-            return {"saved": str(path)}
-        if isinstance(command, cmd.LoadCalibration):
-            calibration = self._store().load(command.name)
-            self._set_calibration(calibration, command.name)
+        if isinstance(command, cmd.Calibrate):  # without a name to save it under
+            calibration = self._calibration_from_stream()
+            self._set_calibration(calibration, None)
             return calibration_summary(calibration)
-        if isinstance(command, cmd.SetSource) and command.source.startswith("replay:"):
-            if self.source_handler is None:
-                raise CommandRejected("this server cannot replay files")
-            try:
-                source = self.source_handler(command.source.removeprefix("replay:"))
-            except (OSError, ValueError, ServerError) as exc:
-                raise CommandRejected(f"cannot replay {command.source}: {exc}") from None
-            self.source = source
-            self._last_seq = None
-            self._first_capture_ns = None
-            return {"source": self.source}
         if isinstance(command, cmd.SetSource):
             if command.source not in self.known_sources():
                 known = ", ".join(self.known_sources()) or "none seen yet"
@@ -105,10 +269,6 @@ class LoopCommands:
             self._last_seq = None
             self._first_capture_ns = None
             return {"source": self.source}
-        if isinstance(command, cmd.SetPolicy):
-            policy_base_mode(command.policy)  # validates the name first
-            self._build(command.policy)
-            return {"policy": self.policy.name, "base_mode": self.base_mode}
         if isinstance(command, cmd.Resume):
             frame = self.store.latest(self.source)
             fresh = frame is not None and (

@@ -5,7 +5,11 @@ nothing changed).
 
 from __future__ import annotations
 
+import contextlib
+import os
 import queue
+import threading
+from collections.abc import Callable
 from concurrent.futures import Future
 from dataclasses import dataclass, field
 from typing import Any
@@ -101,6 +105,62 @@ class CommandQueue:
                 items.append(self._queue.get_nowait())
             except queue.Empty:
                 return items
+
+
+@dataclass
+class Deferred:
+    """A command whose work must not run in the loop thread (file system, network, child
+    processes, building a simulation), split in steps so that the loop only swaps results in.
+
+    1. `prepare()` runs on a worker thread before the command is claimed: it builds or checks
+       what the command needs and changes nothing anyone can see (at most a temporary file).
+    2. At the top of a later tick the loop claims the command. If its sender gave up meanwhile
+       (cancelled), `discard(prepared)` undoes step 1's leftovers and nothing takes effect.
+    3. `commit(prepared)`, where given, runs on a worker thread after the claim: the step that
+       makes an outside effect final (renaming a file into place); its value replaces
+       `prepared`.
+    4. `install(prepared)` runs in the loop thread at the top of a later tick and must be cheap:
+       it swaps the result in, and its return value answers the command.
+
+    A CommandRejected (or any exception) from a step answers the command with it; nothing the
+    loop owns has changed then.
+    """
+
+    prepare: Callable[[], Any]
+    install: Callable[[Any], Any]
+    commit: Callable[[Any], Any] | None = None
+    discard: Callable[[Any], None] | None = None
+
+
+def run_off_loop(work: Callable[[], Any], name: str = "loop-prepare") -> Future:
+    """Run `work()` on a daemon thread of its own at normal scheduling; its Future.
+
+    A thread per call (the loop bounds how many are in flight) rather than a pool, so that one
+    call stuck in the file system (a hung network mount) holds up nothing else, and a daemon so
+    that it cannot keep the process from exiting.
+    """
+    future: Future = Future()
+
+    def run() -> None:
+        _normal_scheduling()
+        if not future.set_running_or_notify_cancel():
+            return
+        try:
+            future.set_result(work())
+        except BaseException as exc:  # noqa: BLE001 - handed to the loop through the Future
+            future.set_exception(exc)
+
+    threading.Thread(target=run, name=name, daemon=True).start()
+    return future
+
+
+def _normal_scheduling() -> None:
+    # The thread inherits the loop's SCHED_FIFO priority (server.app.scheduling); preparing
+    # is background work and must not compete with the loop at its level. This is
+    # `server.app.scheduling.lower_current_thread`, which the loop may not import.
+    if hasattr(os, "sched_setscheduler"):
+        with contextlib.suppress(OSError):
+            os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
 
 
 def claim(future: Future) -> bool:

@@ -70,8 +70,20 @@ class LoopStatus:
             "policy_errors": self.policy_errors, "listener_errors": self.listener_errors,
             "last_policy_error": self.last_policy_error,
             "last_listener_error": self.last_listener_error,
+            "commands": self.command_stats(),
             **{key: extra() for key, extra in self.status_extras.items()},
         }
+
+    def command_stats(self) -> dict:
+        """Commands answered, those still prepared off the loop thread, and the wall time the
+        loop spent applying commands in a tick that applied any (last, median of the last
+        512, max) [ms]: I/O and heavy construction run elsewhere, so this stays well under a
+        policy period."""
+        times = list(self.command_times_ms)
+        return {"applied": self.commands_applied, "in_flight": len(self._in_flight),
+                "last_ms": times[-1] if times else None,
+                "median_ms": float(np.median(times)) if times else None,
+                "max_ms": self.command_time_max_ms}
 
     def _make_snapshot(self, frame, targets, torque) -> Snapshot:
         sim = self.sim

@@ -4,6 +4,9 @@ One thread runs it. Every policy tick (default 50 Hz) it drains the command queu
 active source's newest valid frame, maps it, runs the policy, installs the new joint targets, and
 steps the physics `decimation` times with the PD law (plus gravity torque where the policy asks)
 every step. Then it publishes an immutable Snapshot and hands a TickRecord to listeners.
+Commands that need the file system, the network or a child process, or that rebuild the
+simulation, are prepared on a worker thread and only swapped in at the top of a later tick
+(server/loop/command_handling.py), so no client can stall the loop.
 
 Two clocks. Real time paces ticks on absolute deadlines (`start + k·Δt`), counts ticks that end
 after their next deadline, and re-anchors after a stall longer than `max_catchup_s` (counted)
@@ -15,13 +18,14 @@ same encode → decode → validate path as zenoh, so results are deterministic.
 from __future__ import annotations
 
 import time
+from collections import deque
 from collections.abc import Callable
 from concurrent.futures import Future
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from controller.calibration import MappingCalibration, calibrate
+from controller.calibration import MappingCalibration, RobotCalibrationPose, calibrate
 from controller.errors import CalibrationError
 from controller.mapping import CartesianMapping
 from controller.pd import pd_torque, target_velocity
@@ -111,6 +115,22 @@ class LoopCfg:
 TickListener = Callable[[TickRecord], None]
 
 
+@dataclass
+class _Built:
+    """A simulation and policy prepared off the loop thread (`TeleopLoop._prepare_build`)."""
+
+    name: str
+    sim: G1Sim
+    base_mode: str
+    policy: Policy
+    gains: JointGains
+    default_pose: np.ndarray
+    stand_pelvis: tuple[np.ndarray, np.ndarray]
+    arms: np.ndarray
+    robot_pose: RobotCalibrationPose
+    standing_links: tuple[np.ndarray, np.ndarray]
+
+
 class TeleopLoop(LoopCommands, LoopStatus):
     """Args:
     cfg: Loop configuration.
@@ -134,8 +154,14 @@ class TeleopLoop(LoopCommands, LoopStatus):
         # Handlers that other parts (the recorder) register for their command types; they run in
         # the loop thread like every command.
         self.command_handlers: dict[type, Callable[[cmd.Command], dict]] = {}
-        # Set by the runtime: replay file path -> the source id its stream publishes as.
-        self.source_handler: Callable[[str], str] | None = None
+        # The same for commands that need the disk or the network: the handler returns a
+        # cmd.Deferred (it runs in the loop thread before the command is claimed and must
+        # change nothing); its steps run as command_handling.LoopCommands describes.
+        self.deferred_handlers: dict[type, Callable[[cmd.Command], cmd.Deferred]] = {}
+        # Set by the runtime: replay file path -> (the source id its stream publishes as, a
+        # start() that starts publishing it), or just the id of a stream already started.
+        # Called on a worker thread (it reads the file); start() in the loop thread.
+        self.source_handler: Callable[[str], object] | None = None
         self.replay_supported = False
         self.recordings = None
         # Extra status entries (e.g. "recording"), each computed when status is built.
@@ -163,16 +189,29 @@ class TeleopLoop(LoopCommands, LoopStatus):
         self.last_policy_error = ""
         self.last_listener_error = ""
         self._anchor_ns = time.monotonic_ns() if cfg.realtime else 0
+        # Commands whose work runs off the loop thread (cmd.Deferred), oldest first, and the
+        # wall time the loop spent applying commands in the ticks that applied any [ms].
+        self._in_flight: list = []
+        self._retired: list = []  # replaced simulations and policies, freed between ticks
+        self.command_times_ms: deque[float] = deque(maxlen=512)
+        self.command_time_max_ms = 0.0
+        self.commands_applied = 0
         self._build(cfg.policy)
         self._snapshot = self._make_snapshot(None, None, None)
 
     # ------------------------------------------------------------------ construction
     def _build(self, policy_name: str) -> None:
-        """(Re)build the simulation and policy for `policy_name`; the robot starts standing.
+        """(Re)build the simulation and policy for `policy_name` in the calling thread (at
+        construction; a running loop prepares off its thread instead, see `_prepare_build`)."""
+        self._install_build(self._prepare_build(policy_name))
 
-        Everything new is built and checked first and only then swapped in, so a policy that
-        cannot run here (wrong rate, unusable checkpoint) changes nothing. Simulated time carries
-        on across a rebuild, so the clocks that depend on it (safe hold, latency) stay valid.
+    def _prepare_build(self, policy_name: str) -> _Built:
+        """Build the simulation and policy for `policy_name`; the robot starts standing.
+
+        Pure construction that reads only the configuration and changes nothing of the loop, so
+        it runs on a worker thread while the loop ticks (it opens checkpoints and gains files
+        and compiles the model: far more than a tick). Everything is built and checked here,
+        so a policy that cannot run here (wrong rate, unusable checkpoint) changes nothing.
         """
         base_mode = self.cfg.base_mode or policy_base_mode(policy_name)
         sim = G1Sim(G1ModelCfg(base_mode=base_mode, timestep=self.cfg.timestep))
@@ -186,25 +225,40 @@ class TeleopLoop(LoopCommands, LoopStatus):
         gains = JointGains(sim.joint_names, inertia)
         gains.own(policy.gains, policy.gain_mask)
         gains.feedforward_mask = getattr(policy, "feedforward_mask", None)
-        kp, kd, eta = gains.compute(self.tuning)
+        arms = np.array([g1.joint_group(n) == "arms" for n in sim.joint_names])
+        return _Built(name=policy_name, sim=sim, base_mode=base_mode, policy=policy,
+                      gains=gains, default_pose=sim.pose_vector(g1.STANDING_POSE),
+                      stand_pelvis=sim.pelvis_pose(), arms=arms,
+                      robot_pose=robot_calibration_pose(), standing_links=standing_link_poses())
+
+    def _install_build(self, built: _Built) -> None:
+        """Swap a prepared simulation and policy in (the loop thread, at the top of a tick).
+
+        Simulated time carries on across a rebuild, so the clocks that depend on it (safe hold,
+        latency) stay valid; the gains follow the tuning in force now.
+        """
+        sim = built.sim
+        kp, kd, eta = built.gains.compute(self.tuning)
+        retired: list = []
         if hasattr(self, "sim"):
             sim.data.time = self.sim.data.time
+            retired = [self.sim, self.policy, self.gains, self.latency]
 
-        self.sim, self.base_mode, self.policy, self.gains = sim, base_mode, policy, gains
+        self.sim, self.base_mode, self.policy, self.gains = (sim, built.base_mode, built.policy,
+                                                             built.gains)
         self._kp, self._kd, self._eta = kp, kd, eta
-        self.robot_pose = robot_calibration_pose()
-        self.default_pose = sim.pose_vector(g1.STANDING_POSE)
-        self._standing_links = standing_link_poses()
+        self.robot_pose = built.robot_pose
+        self.default_pose = built.default_pose
+        self._standing_links = built.standing_links
         self._last_targets = None
-        self._stand_pelvis = sim.pelvis_pose()
+        self._stand_pelvis = built.stand_pelvis
         self._coupling = np.zeros((29, 29))
         self._kd_scale = 1.0
         self._frozen: np.ndarray | None = None
         self._q_target = self.default_pose.copy()
         self._qd_target = np.zeros(29)
         self._gravity_mask = np.ones(29, bool)
-        arms = np.array([g1.joint_group(n) == "arms" for n in sim.joint_names])
-        self.latency = LatencyTracker(arms, tick_hz=self.cfg.policy_hz)
+        self.latency = LatencyTracker(built.arms, tick_hz=self.cfg.policy_hz)
         self._tracking_sum = np.zeros((3, 6))
         self._tracking_count = 0
         self._recent_errors: list[np.ndarray] = []
@@ -213,7 +267,13 @@ class TeleopLoop(LoopCommands, LoopStatus):
         self._latest_estimates: dict[str, float | None] = {"e2e_ms": None,
                                                             "control_delay_ms": None}
         self.policy.reset(self._robot_state(), self.default_pose)
-        self._policy_name = policy_name
+        self._policy_name = built.name
+        # Freeing the old model, data and policy takes 10-25 ms (measured), holding the
+        # interpreter lock, so a worker thread would stall the loop as much: the paced loop frees
+        # them in the slack before its next deadline instead (`_run_paced`).
+        self._retired.extend(retired)
+        if not self.cfg.realtime or len(self._retired) > 8:
+            self._retired.clear()
 
     # ------------------------------------------------------------------ public API
     def submit(self, command: cmd.Command) -> Future:
@@ -265,6 +325,9 @@ class TeleopLoop(LoopCommands, LoopStatus):
         while not should_stop():
             deadline = start + k * period_ns
             now = time.monotonic_ns()
+            if self._retired and deadline - now > 5_000_000:
+                self._retired.clear()  # a replaced simulation, freed while nothing waits on us
+                now = time.monotonic_ns()
             if now < deadline:
                 time.sleep((deadline - now) * 1e-9)
             elif now - deadline > self.cfg.max_catchup_s * 1e9:
