@@ -6,7 +6,9 @@ tick so the replay maps exactly as the live run did), the source to select (`.so
 length (`.duration_s`). Time 0 of the replay is the loop's clock when the episode started
 (`meta["clock_ns"]`, which `recordings.integration` records), else the first recorded message;
 receive times keep their recorded spacing, so replay tick j sees the frames the recorded tick
-j saw. The file is read lazily, one message ahead.
+j saw. The file is read lazily, one message ahead. A payload the recorder kept only the head of
+(a long rejected one, `recordings.raw_input.TruncatedPayload`) comes back as that head plus a
+NUL byte, so the replay rejects it (as malformed) as the live server rejected the whole.
 """
 
 from __future__ import annotations

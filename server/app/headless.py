@@ -4,6 +4,13 @@
 --omega-n 10 --report out.json`. With `--fast` the run is lock-step on simulated time
 (deterministic, as fast as the CPU allows); otherwise it runs in real time with the operator
 publishing over zenoh like an external streamer.
+
+A real-time run publishes the robot's state on `extremcontrol/g1/state` at the policy rate, as
+the interactive server does (`server.app.state_out.StatePublisher` on the ingest session; off
+with `--no-publish-state`). A lock-step run does not: it opens no zenoh session at all (so fast
+runs, CI's many of them side by side included, need no free endpoint and touch no network), and
+its ticks come at CPU speed, tens of times the policy rate, which is not the stream a watcher of
+the state key expects.
 """
 
 from __future__ import annotations
@@ -17,6 +24,7 @@ import numpy as np
 
 from controller.errors import DelayEstimationError
 from controller.theory import delay_exact, zoh_delay
+from server.app.state_out import StatePublisher
 from server.io.ingest import FrameStore, ZenohIngest, load_body_maps
 from server.io.zenoh_config import ZenohCfg
 from server.loop.teleop_loop import LoopCfg, TeleopLoop
@@ -57,6 +65,8 @@ class HeadlessCfg:
         body_maps: Per source id, a body map file (docs/wire-format.md) mapping that source's
             rigid bodies or devices to the tracked links; other sources use their style's
             default map.
+        publish_state: Publish robot state and targets on zenoh at the policy rate (real time
+            only; see the module's docstring).
     """
 
     loop: LoopCfg = field(default_factory=LoopCfg)
@@ -67,6 +77,7 @@ class HeadlessCfg:
     wait_for_source_s: float = 30.0
     calibration_file: str | None = None
     body_maps: dict[str, str] = field(default_factory=dict)
+    publish_state: bool = True
 
 
 def _stream_for(cfg: HeadlessCfg):
@@ -75,13 +86,15 @@ def _stream_for(cfg: HeadlessCfg):
 
 
 def run_headless(cfg: HeadlessCfg, progress: bool = True) -> dict:
-    """Run and return the report."""
+    """Run and return the report (with "state_messages": the state messages published, None in
+    lock-step)."""
     stream = _stream_for(cfg)
     if stream is not None:
         cfg.loop.source = stream.source
     store = FrameStore(body_maps=load_body_maps(cfg.body_maps),
                        stale_after_s=cfg.loop.safety.stale_after_s)
     wall_start = time.monotonic()
+    state_messages = None
     if not cfg.loop.realtime:
         if stream is None:
             raise ValueError("--fast (lock-step) needs --source synthetic or replay:FILE; an "
@@ -93,18 +106,24 @@ def run_headless(cfg: HeadlessCfg, progress: bool = True) -> dict:
         loop.run_lockstep(cfg.duration_s, progress=bar)
         bar(None)
     else:
-        loop = _run_realtime(cfg, store, stream, progress)
+        loop, state_messages = _run_realtime(cfg, store, stream, progress)
     wall = time.monotonic() - wall_start
-    return build_report(loop, cfg, wall, store)
+    return {**build_report(loop, cfg, wall, store), "state_messages": state_messages}
 
 
-def _run_realtime(cfg: HeadlessCfg, store: FrameStore, stream, progress: bool) -> TeleopLoop:
+def _run_realtime(cfg: HeadlessCfg, store: FrameStore, stream, progress: bool
+                  ) -> tuple[TeleopLoop, int | None]:
+    """The real-time run; returns the loop and the state messages published (None: off)."""
     # The loop is built before anything can arrive, so the first frames it sees are the
     # stream's first (the operator starts in the calibration pose).
     loop = TeleopLoop(cfg.loop, store)
     if cfg.calibration_file:
         loop.load_calibration_file(cfg.calibration_file)
-    with ZenohIngest(store, cfg.zenoh):
+    with ZenohIngest(store, cfg.zenoh) as ingest:
+        state = None
+        if cfg.publish_state:  # on the ingest session, as the interactive server does
+            state = StatePublisher(ingest.session, loop.sim.joint_names)
+            loop.listeners.append(state.on_tick)
         publisher = None
         if stream is not None:
             publisher = ZenohPublisherThread(stream, ZenohCfg(
@@ -120,7 +139,10 @@ def _run_realtime(cfg: HeadlessCfg, store: FrameStore, stream, progress: bool) -
         finally:
             if publisher is not None:
                 publisher.stop()
-    return loop
+            if state is not None:
+                loop.listeners.remove(state.on_tick)
+                state.close()
+    return loop, None if state is None else state.sent
 
 
 def _wait_for(store: FrameStore, source: str, timeout_s: float) -> None:

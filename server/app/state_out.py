@@ -5,6 +5,7 @@ or record. Key `extremcontrol/g1/state`; payload JSON (documented in docs/wire-f
 from __future__ import annotations
 
 import json
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -41,14 +42,32 @@ def encode_state(record: TickRecord, joint_names: tuple[str, ...] | None = None)
 
 
 class StatePublisher:
-    """A loop listener that puts each tick on `STATE_KEY` (joint names every 50 ticks)."""
+    """A loop listener that puts each tick on `STATE_KEY` (joint names every 50 ticks).
 
-    def __init__(self, session, joint_names: tuple[str, ...], key: str = STATE_KEY):
+    Used by the interactive server (server.app.runtime) and by real-time headless runs
+    (server.app.headless), on the session of their zenoh ingest.
+
+    Args:
+        session: An open zenoh session (it stays open on `close`).
+        joint_names: The model's actuator order, sent with every 50th message.
+        key: The key to publish on.
+    """
+
+    def __init__(self, session, joint_names: Sequence[str], key: str = STATE_KEY):
         self._publisher = session.declare_publisher(key)
         self._joint_names = tuple(joint_names)
         self.sent = 0
 
     def on_tick(self, record: TickRecord) -> None:
+        publisher = self._publisher
+        if publisher is None:
+            return
         names = self._joint_names if self.sent % 50 == 0 else None
-        self._publisher.put(encode_state(record, names))
+        publisher.put(encode_state(record, names))
         self.sent += 1
+
+    def close(self) -> None:
+        """Undeclare the publisher (idempotent); later ticks are ignored."""
+        publisher, self._publisher = self._publisher, None
+        if publisher is not None:
+            publisher.undeclare()
