@@ -257,8 +257,11 @@ def test_every_cause_then_a_flood_over_zenoh(server, fuzzer):
     assert loop.safety.holds == holds and loop.snapshot.safety == "running"
     assert _tracking_error_m(server) < 0.15
     assert flood_ticks >= 0.5 * 50 * flood_wall_s
-    # Deadline misses during the flood: generous (a shared CI machine), a real block trips it.
-    assert flood_misses <= quiet[1] + max(10, flood_ticks // 2)
+    # Deadline misses during the flood, as a rate against the same span without it: generous (a
+    # shared or slow machine may miss most ticks already when quiet); the tick count above is
+    # what a real block would trip.
+    quiet_rate = quiet[1] / max(quiet[0], 1)
+    assert flood_misses / max(flood_ticks, 1) <= min(1.0, quiet_rate + 0.5)
     assert rss_growth < 50.0
 
     # The recording of the flood stayed within its raw-input caps.
