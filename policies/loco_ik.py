@@ -157,9 +157,9 @@ class LocoIKPolicy(Policy):
         self.gain_mask = ~self.arm_mask
         self.feedforward_mask = self.arm_mask.copy()
         if model is None:
-            from sim.model import G1ModelCfg, build_g1_model
+            from sim.model import G1ModelCfg, shared_g1_model
 
-            model = build_g1_model(G1ModelCfg(base_mode="free", floor=False))
+            model = shared_g1_model(G1ModelCfg(base_mode="free", floor=False))
         self.ik = ArmIK(model, self.cfg.arm_ik)
         self._arm_index = np.array([self.joint_names.index(n) for n in self.ik.joint_names])
         self._prev: tuple[np.ndarray, float] | None = None

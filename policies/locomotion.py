@@ -86,6 +86,8 @@ def holosoma_model_path(model: str) -> Path:
         path = Path(str(root / HOLOSOMA_MODELS[model]))
     else:
         path = Path(model)
+    if path.exists() and not path.is_file():  # a FIFO or a device would block the reader
+        raise CheckpointError(f"locomotion model {path} is not a regular file")
     if not path.is_file():
         raise CheckpointError(f"locomotion model {model!r} not found at {path}; choose one of "
                               f"{', '.join(HOLOSOMA_MODELS)} or give a path to an ONNX file")

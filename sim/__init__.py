@@ -34,7 +34,15 @@ from sim.impedance_gains import (
     save_gains,
 )
 from sim.joint_tracking import SineTrackingCfg, SineTrackingResult, target_sequence, track_sine
-from sim.model import BASE_MODES, G1ModelCfg, build_g1_model, build_g1_spec, load_g1_spec
+from sim.model import (
+    BASE_MODES,
+    G1ModelCfg,
+    build_g1_model,
+    build_g1_spec,
+    load_g1_spec,
+    shared_g1_model,
+    warm_g1_models,
+)
 from sim.oscillation import DampedMode, dominant_mode
 from sim.pd_rollout import PDRollout, g1_pd_model, pd_servo_spec
 from sim.plots import plot_calibration, plot_delay
@@ -63,6 +71,8 @@ __all__ = [
     "TRACKED_BODIES",
     "UnknownJointError",
     "build_g1_model",
+    "shared_g1_model",
+    "warm_g1_models",
     "build_g1_spec",
     "calibrate_impedance",
     "calibration_link_poses",

@@ -12,7 +12,7 @@ import numpy as np
 
 from controller.calibration import RobotCalibrationPose
 from sim import g1
-from sim.model import G1ModelCfg, build_g1_model
+from sim.model import G1ModelCfg, shared_g1_model
 
 
 def calibration_link_poses(model: mujoco.MjModel | None = None) -> tuple[np.ndarray, np.ndarray]:
@@ -40,15 +40,9 @@ def _keyframe_link_poses(keyframe: str, model: mujoco.MjModel | None):
     return data.xpos[ids].copy(), data.xquat[ids].copy()
 
 
-_FREE_MODEL: mujoco.MjModel | None = None
-
-
 def _free_model() -> mujoco.MjModel:
-    """A free-base, floorless G1 for kinematics (built once per process)."""
-    global _FREE_MODEL
-    if _FREE_MODEL is None:
-        _FREE_MODEL = build_g1_model(G1ModelCfg(base_mode="free", floor=False))
-    return _FREE_MODEL
+    """A free-base, floorless G1 for kinematics (compiled once per process)."""
+    return shared_g1_model(G1ModelCfg(base_mode="free", floor=False))
 
 
 def robot_calibration_pose(model: mujoco.MjModel | None = None) -> RobotCalibrationPose:

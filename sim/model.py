@@ -7,6 +7,8 @@ keyframes for the standing and calibration poses.
 
 from __future__ import annotations
 
+import dataclasses
+import threading
 from dataclasses import dataclass
 from typing import Literal
 
@@ -207,5 +209,34 @@ def build_g1_spec(cfg: G1ModelCfg | None = None) -> mujoco.MjSpec:
 
 
 def build_g1_model(cfg: G1ModelCfg | None = None) -> mujoco.MjModel:
-    """Compiled `build_g1_spec(cfg)`."""
+    """Compiled `build_g1_spec(cfg)`: a model of the caller's own, which it may change."""
     return build_g1_spec(cfg).compile()
+
+
+_SHARED: dict[tuple, mujoco.MjModel] = {}
+_SHARED_LOCK = threading.Lock()
+
+
+def shared_g1_model(cfg: G1ModelCfg | None = None) -> mujoco.MjModel:
+    """The compiled model of `cfg`, compiled once per process and shared: read it, never write it
+    (every G1Sim of the same configuration steps its own MjData on it, as MuJoCo intends).
+
+    Why shared rather than compiled or copied per simulation: compiling reads the menagerie's
+    files and copying moves its ~70 MB of mesh data, and both hold Python's GIL for 0.3-1 s. A
+    server that builds a new simulation on a worker thread (a policy switch) would stall its loop
+    thread that long; fetching a shared model takes microseconds. `warm_g1_models` compiles ahead,
+    before the loop runs. Use `build_g1_model` for a model to change.
+    """
+    cfg = cfg or G1ModelCfg()
+    key = dataclasses.astuple(cfg)
+    with _SHARED_LOCK:
+        model = _SHARED.get(key)
+        if model is None:
+            model = _SHARED[key] = build_g1_model(cfg)
+        return model
+
+
+def warm_g1_models(configs) -> None:
+    """Compile each G1ModelCfg in `configs` now, so that later `shared_g1_model` calls are free."""
+    for cfg in configs:
+        shared_g1_model(cfg)

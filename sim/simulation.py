@@ -12,7 +12,7 @@ import numpy as np
 
 from sim import g1
 from sim.errors import SimError, UnknownJointError
-from sim.model import FREE_JOINT, HARNESS_BODY, G1ModelCfg, actuated_joint_names, build_g1_spec
+from sim.model import FREE_JOINT, HARNESS_BODY, G1ModelCfg, shared_g1_model
 
 
 class G1Sim:
@@ -20,7 +20,8 @@ class G1Sim:
 
     Attributes:
         cfg: The model configuration.
-        model: The compiled MjModel.
+        model: The compiled MjModel, shared by every G1Sim of the same configuration in the
+            process (`sim.model.shared_g1_model`): read it, never write it.
         data: Its MjData; owned by whoever steps this object.
         joint_names: The 29 actuated joints, in order.
         effort_limit: (29,) peak torques in [N m].
@@ -29,11 +30,12 @@ class G1Sim:
 
     def __init__(self, cfg: G1ModelCfg | None = None):
         self.cfg = cfg or G1ModelCfg()
-        self.spec = build_g1_spec(self.cfg)
-        self.model = self.spec.compile()
+        self.model = shared_g1_model(self.cfg)
         self.data = mujoco.MjData(self.model)
         model = self.model
-        self.joint_names: list[str] = actuated_joint_names(self.spec)
+        self.joint_names: list[str] = [
+            model.joint(j).name for j in range(model.njnt)
+            if model.jnt_type[j] == mujoco.mjtJoint.mjJNT_HINGE]
         self._joint_ids = np.array([model.joint(n).id for n in self.joint_names])
         self._qpos_adr = model.jnt_qposadr[self._joint_ids]
         self._dof_adr = model.jnt_dofadr[self._joint_ids]

@@ -28,6 +28,7 @@ from server.errors import ServerError
 from server.io.ingest import FrameStore, ZenohIngest, load_body_maps
 from server.io.zenoh_config import ZenohCfg
 from server.loop.calibration_store import CalibrationStore
+from server.loop.policy_building import warm_policy_switches
 from server.loop.teleop_loop import LoopCfg, TeleopLoop
 from server.operators.source_registry import make_stream
 from server.operators.streams import ReplayStream, SyntheticStream, ZenohPublisherThread
@@ -137,6 +138,9 @@ class TeleopServer:
             self.publisher = ZenohPublisherThread(stream, ZenohCfg(
                 mode=cfg.zenoh.mode, listen=[], connect=list(cfg.zenoh.listen)))
         self.loop = TeleopLoop(cfg.loop, self.store, calibrations=self.calibrations)
+        # Before the loop runs: compiling models and first imports hold the GIL for up to a
+        # second, which a policy switch on the worker would otherwise do while the loop ticks.
+        warm_policy_switches(cfg.loop.base_mode, cfg.loop.timestep)
         self.loop.motion_handler = self.set_motion
         self.recorder = Recorder(Path(cfg.data_dir), cfg.recorder)
         recovered = self.recorder.recover()

@@ -6,8 +6,9 @@ from __future__ import annotations
 from policies.errors import PolicyError
 from policies.policy_registry import make_policy as _make_policy
 from policies.policy_registry import policy_base_mode as _policy_base_mode
-from policies.policy_registry import policy_spec
+from policies.policy_registry import policy_spec, registered_policies
 from server.errors import CommandRejected
+from sim.model import G1ModelCfg
 from sim.simulation import G1Sim
 
 
@@ -34,3 +35,27 @@ def make_policy(name: str, sim: G1Sim):
         return _make_policy(name, sim)
     except (PolicyError, OSError, ValueError) as exc:
         raise CommandRejected(f"cannot use {name}: {exc}") from None
+
+
+
+def warm_policy_switches(base_mode: str | None, timestep: float) -> None:
+    """Do ahead what the first switch to each registered policy would do on the worker thread:
+    compile the models (`sim.shared_g1_model`), import the policy's modules (onnxruntime, mink)
+    and build it once. Both hold Python's GIL for 0.1-1 s, so done later they would stall the
+    running loop; done before it runs, a switch takes ~50 ms of the worker's time and never more
+    than a tick of the loop's. Policies that cannot be built here are left for the switch to
+    refuse with its own message.
+
+    Args:
+        base_mode: The loop's `--base-mode` override, None when each policy picks its own.
+        timestep: Physics step [s].
+    """
+    for spec in registered_policies():
+        mode = base_mode or spec.base_mode
+        if mode is None or (spec.argument is not None and spec.argument_required):
+            continue  # a checkpoint's mode and file come with its argument
+        sim = G1Sim(G1ModelCfg(base_mode=mode, timestep=timestep))
+        try:
+            _make_policy(spec.name, sim)
+        except (PolicyError, OSError, ValueError):
+            pass

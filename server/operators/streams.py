@@ -11,6 +11,7 @@ from __future__ import annotations
 import bisect
 import json
 import math
+import os
 import threading
 import time
 
@@ -132,6 +133,10 @@ class SyntheticStream(_Stream):
                       basis=self.basis, ids=self._ids)
 
 
+MAX_REPLAY_BYTES = 256 * 2**20
+"""Largest replay file a ReplayStream plays [bytes]; its payloads are held in memory."""
+
+
 class ReplayStream(_Stream):
     """The messages of a replay file at their recorded rate, times relative to the first.
 
@@ -144,23 +149,31 @@ class ReplayStream(_Stream):
 
     def __init__(self, path, source: str | None = None) -> None:
         super().__init__()
-        entries = list(read_replay(path))
-        messages = []
-        for receive_ns, payload in entries:
+        if source is not None and not SOURCE_PATTERN.fullmatch(source):
+            raise ValueError(f"source id {source!r} must match "
+                             "[A-Za-z0-9_][A-Za-z0-9_.-]{0,63}")
+        size = os.stat(path).st_size
+        if size > MAX_REPLAY_BYTES:
+            raise ValueError(f"replay {path} is {size / 2**20:.0f} MiB; at most "
+                             f"{MAX_REPLAY_BYTES // 2**20} MiB plays (about 30 minutes of six "
+                             "bodies at 120 Hz): split it")
+        # Only the payloads stay in memory; the parsed message is needed again only to rename
+        # or restamp it, and is parsed then (one per publish, far under a period).
+        messages = []  # (receive_ns, payload, source or None, is a JSON object)
+        for receive_ns, payload in read_replay(path):
             try:
                 msg = json.loads(payload)
             except ValueError:
                 msg = None
-            messages.append((receive_ns, payload, msg if isinstance(msg, dict) else None))
-        found = sorted({m["source"] for _, _, m in messages
-                        if m is not None and isinstance(m.get("source"), str)})
-        if source is not None and not SOURCE_PATTERN.fullmatch(source):
-            raise ValueError(f"source id {source!r} must match "
-                             "[A-Za-z0-9_][A-Za-z0-9_.-]{0,63}")
+            is_object = isinstance(msg, dict)
+            named = msg.get("source") if is_object else None
+            messages.append((receive_ns, payload, named if isinstance(named, str) else None,
+                             is_object))
+        found = sorted({m[2] for m in messages if m[2] is not None})
         if len(found) > 1:
             if source not in found:
                 raise ValueError(f"replay {path} holds sources {', '.join(found)}; name one")
-            messages = [e for e in messages if e[2] is None or e[2].get("source") == source]
+            messages = [e for e in messages if not e[3] or e[2] == source]
             rename = None
         else:
             rename = source if found and source != found[0] else None
@@ -169,9 +182,9 @@ class ReplayStream(_Stream):
         self.source = source or (found[0] if found else "replay")
         self._rename = rename
         t0 = messages[0][0]
-        self._times = [r - t0 for r, _, _ in messages]
-        self._payloads = [p for _, p, _ in messages]
-        self._messages = [m for _, _, m in messages]
+        self._times = [r - t0 for r, _, _, _ in messages]
+        self._payloads = [p for _, p, _, _ in messages]
+        self._is_object = [o for _, _, _, o in messages]
         self.count = len(messages)
         self.duration_s = self._times[-1] / 1e9
         gaps = np.diff(self._times)
@@ -186,10 +199,9 @@ class ReplayStream(_Stream):
         return bisect.bisect_right(self._times, limit_ns) - 1
 
     def payload(self, n: int, capture_ns: int | None = None) -> bytes:
-        msg = self._messages[n]
-        if msg is None or (capture_ns is None and self._rename is None):
+        if not self._is_object[n] or (capture_ns is None and self._rename is None):
             return self._payloads[n]
-        msg = dict(msg)
+        msg = json.loads(self._payloads[n])
         if self._rename is not None:
             msg["source"] = self._rename
         if capture_ns is not None:

@@ -145,11 +145,14 @@ def test_fifos_are_refused_as_checkpoint_and_calibration_and_nothing_changes(tmp
     loop = TeleopLoop(LoopCfg(realtime=False), FrameStore(),
                       calibrations=CalibrationStore(tmp_path))
     os.mkfifo(tmp_path / "net.pt")  # nobody writes it: opening it for reading would block
+    os.mkfifo(tmp_path / "walk.onnx")
     os.mkfifo(tmp_path / "alice.json")
     os.mkdir(tmp_path / "bob.json")
     sim = loop.sim
     checkpoint = f"checkpoint:{tmp_path / 'net.pt'}"
     refusals = [(cmd.SetPolicy(checkpoint), "net.pt is not a regular file"),
+                (cmd.SetPolicy(f"loco-ik:{tmp_path / 'walk.onnx'}"),
+                 "walk.onnx is not a regular file"),
                 (cmd.LoadCalibration("alice"), "alice.json is not a regular file"),
                 (cmd.LoadCalibration("bob"), "bob.json is not a regular file")]
     for command, message in refusals:
@@ -234,6 +237,7 @@ def test_no_api_command_blocks_the_loop(served, tmp_path):
         # the API answered 503), and ticks on after it.
         gap_s = clock.longest_gap_s(start, end)
         assert gap_s < 2.0, f"{url} {body}: the loop stood still for {gap_s:.2f} s"
+        spans.append((f"{url} {body}", start, end))
         deadline = time.monotonic() + 10
         while loop.ticks <= ticks:
             assert time.monotonic() < deadline, f"{url}: the loop stopped"
@@ -244,6 +248,8 @@ def test_no_api_command_blocks_the_loop(served, tmp_path):
 
     def status() -> dict:
         return client.get("/api/status").json()
+
+    spans: list[tuple[str, float, float]] = []  # (command, start, end) [s, monotonic]
 
     post("/api/tuning", {"eta_arms": 0.8}, 200)
     post("/api/tuning", {"eta": 0.9}, 200)
@@ -275,6 +281,25 @@ def test_no_api_command_blocks_the_loop(served, tmp_path):
     post("/api/resume", None, 200, 422)
     post("/api/recording/start", {"task": "never blocks"}, 200)
     post("/api/recording/stop", None, 200)
+
+    # The same spans with no command, right after: what this machine's scheduling alone does.
+    quiet_start = time.monotonic() + 0.5
+    time.sleep(0.5 + sum(end - start for _, start, end in spans) + 0.5)
+    quiet, t = [], quiet_start
+    for _, start, end in spans:
+        quiet.append(clock.longest_gap_s(t, t + end - start))
+        t += end - start
+    during = [clock.longest_gap_s(start, end) for _, start, end in spans]
+    print("longest tick gap per command [ms]:", {name: round(1e3 * gap) for (name, _, _), gap
+                                                in zip(spans, during, strict=True)})
+    print(f"median: {1e3 * statistics.median(during):.0f} ms with commands, "
+          f"{1e3 * statistics.median(quiet):.0f} ms without")
+    # A command costs the loop at most one tick period beyond what the machine itself does (a
+    # policy switch compiled its model on the worker thread before: 0.3-1.3 s of held GIL).
+    assert statistics.median(during) <= statistics.median(quiet) + period_s, (during, quiet)
+    policy_gaps = [gap for (name, _, _), gap in zip(spans, during, strict=True)
+                   if name.startswith("/api/policy") and "checkpoint" not in name]
+    assert max(policy_gaps) <= max(quiet) + period_s, (policy_gaps, quiet)
 
     commands = status()["commands"]
     assert commands["in_flight"] == 0 and commands["applied"] >= 16

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 
 import numpy as np
 import pytest
@@ -137,6 +138,19 @@ def test_replay_stream_renames_and_selects_sources(tmp_path):
     only_b = ReplayStream(both, source="b")
     assert only_b.count == 4 and only_b.time_ns(3) == 30
     assert {json.loads(only_b.payload(n))["source"] for n in range(4)} == {"b"}
+
+
+def test_a_replay_larger_than_the_cap_is_refused_before_it_is_read(tmp_path):
+    from server.operators.streams import MAX_REPLAY_BYTES
+
+    path = tmp_path / "huge.jsonl"
+    _record(path, count=3, garbage=False)
+    os.truncate(path, MAX_REPLAY_BYTES + 1)  # sparse: no disk used, but a reader would stall
+    with pytest.raises(ValueError, match=r"huge.jsonl is 256 MiB; at most 256 MiB plays"):
+        ReplayStream(path)
+    small = tmp_path / "small.jsonl"
+    _record(small, count=3, garbage=False)  # under the cap it plays
+    assert ReplayStream(small).count == 3
 
 
 def test_replay_restamps_capture_time_when_asked(tmp_path):

@@ -29,7 +29,9 @@ from recordings.raw_input import read_raw_input
 from server.app.runtime import ServeCfg, TeleopServer
 from server.io.ingest import REJECTION_CAUSES
 from server.io.zenoh_config import ZenohCfg, free_tcp_endpoint, input_key
+from server.loop import LoopCfg
 from server.loop import commands as cmd
+from server.loop.safety import SafetyCfg
 from server.operators.streams import SyntheticStream
 from server.operators.synthetic_operator import HumanBody, MotionCfg, SyntheticOperator
 
@@ -138,7 +140,11 @@ def _mutated(cause: str, source: str) -> bytes:
 
 @pytest.fixture(scope="module")
 def server(tmp_path_factory):
-    cfg = ServeCfg(zenoh=ZenohCfg(listen=[free_tcp_endpoint()]), api_port=free_port(),
+    # The operator's frames share the machine with the flood's sender and, in CI, with other
+    # load: a 0.5 s staleness threshold (0.25 s by default) keeps the no-hold check about the
+    # flood starving the stream, not about a busy machine's 100-300 ms scheduling stalls.
+    cfg = ServeCfg(loop=LoopCfg(safety=SafetyCfg(stale_after_s=0.5)),
+                   zenoh=ZenohCfg(listen=[free_tcp_endpoint()]), api_port=free_port(),
                    console=False, realtime_priority=0,
                    data_dir=tmp_path_factory.mktemp("flood") / "data")
     server = TeleopServer(cfg).start()

@@ -116,3 +116,25 @@ def test_missing_model_gives_a_one_line_error_that_says_what_to_set(tmp_path, mo
         load_g1_spec()
     message = str(info.value)
     assert "\n" not in message and "MENAGERIE_ROOT" in message
+
+
+def test_simulations_of_one_configuration_share_one_compiled_model_and_step_their_own_data():
+    from sim.model import actuated_joint_names, build_g1_spec, shared_g1_model
+
+    cfg = G1ModelCfg(base_mode="harness")
+    a, b = G1Sim(cfg), G1Sim(G1ModelCfg(base_mode="harness"))
+    assert a.model is b.model is shared_g1_model(cfg)  # compiled once, not per simulation
+    assert G1Sim(G1ModelCfg(base_mode="harness", timestep=0.002)).model is not a.model
+    fresh = build_g1_model(cfg)  # the model a compile of its own gives
+    assert fresh is not a.model
+    for field in ("nq", "nv", "nu", "nbody", "nmeshvert"):
+        assert getattr(a.model, field) == getattr(fresh, field), field
+    np.testing.assert_array_equal(a.model.key_qpos, fresh.key_qpos)
+    assert a.joint_names == actuated_joint_names(build_g1_spec(cfg))
+    # Each steps its own MjData: moving one leaves the other where it stood.
+    before = b.q.copy()
+    a.data.qpos[a.qpos_address[0]] += 0.3
+    for _ in range(5):
+        a.step(np.zeros(29))
+    np.testing.assert_array_equal(b.q, before)
+    assert not np.allclose(a.q, before)
