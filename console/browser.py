@@ -53,6 +53,34 @@ def dismiss_notifications(page) -> None:
     page.add_style_tag(content=".mantine-Notification-root { display: none !important; }")
 
 
+HIDE_CANVAS_ID = "extremcontrol-hide-canvas"
+
+
+def hide_canvases(page) -> None:
+    """Take the page's canvases (the 3D view, the plots) out of the layout; call it once the
+    console is built (`wait_for_console`: before, the 3D view would never get its size and the
+    panels never appear).
+
+    Under software WebGL the 3D view redraws every animation frame and keeps the page's main
+    thread busy, so a click or a fill waits 3-25 s for it; with the canvases hidden it takes under
+    a second. Their containers are hidden, not the canvases: a hidden canvas in a container of
+    full size is still drawn at full size (the renderer sizes itself to its container). The
+    panels (plain DOM) work the same either way. `show_canvases` undoes it.
+    """
+    page.evaluate("""id => {
+        if (document.getElementById(id)) return;
+        const style = document.createElement("style");
+        style.id = id;
+        style.textContent = "div:has(> canvas) { display: none !important; }";
+        document.head.appendChild(style);
+    }""", HIDE_CANVAS_ID)
+
+
+def show_canvases(page) -> None:
+    """Undo `hide_canvases`."""
+    page.evaluate("id => document.getElementById(id)?.remove()", HIDE_CANVAS_ID)
+
+
 def field(page, label: str):
     """The input of the console field labelled `label` (viser's text fields are not associated
     with their labels, so `get_by_label` does not find them)."""

@@ -1,12 +1,15 @@
 """The console in a real headless Chromium against a real running server (zenoh on loopback, the
 loop thread, the API): calibrate, tune η, an out-of-range ω_n refused, control held by one browser.
 
-Software WebGL makes every page action take seconds here, so this is one test function that
-walks the operator's path, with generous timeouts. It saves the README's screenshot.
+Software WebGL makes every page action take seconds here while the 3D view draws, so this is one
+test function that walks the operator's path with the page's canvases hidden (the panels are plain
+DOM and work the same), then shows them and checks that the 3D view follows the loop. With
+EXTREMCONTROL_SCREENSHOT=docs/img/console.png it refreshes the README's screenshot.
 """
 
 from __future__ import annotations
 
+import os
 import socket
 import time
 from pathlib import Path
@@ -21,7 +24,9 @@ from console.browser import (  # noqa: E402
     CHROMIUM,
     dismiss_notifications,
     field,
+    hide_canvases,
     launch_chromium,
+    show_canvases,
     wait_for_console,
 )
 from server.app.headless import OperatorCfg  # noqa: E402
@@ -33,7 +38,9 @@ from server.operators.synthetic_operator import MotionCfg  # noqa: E402
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow,
               pytest.mark.skipif(not Path(CHROMIUM).exists(), reason="no system Chromium")]
-SCREENSHOT = Path(__file__).resolve().parents[2] / "docs" / "img" / "console.png"
+# The README's picture is refreshed only when asked (EXTREMCONTROL_SCREENSHOT=docs/img/console.png);
+# a test run leaves the checkout as it found it.
+SCREENSHOT = os.environ.get("EXTREMCONTROL_SCREENSHOT")
 T = 60_000  # ms: one page action under software WebGL on a loaded machine
 
 
@@ -70,7 +77,7 @@ def _status(api) -> dict:
     return api.get("/api/status").json()
 
 
-def test_operator_calibrates_tunes_and_is_refused_out_of_range(served):
+def test_operator_calibrates_tunes_and_is_refused_out_of_range(served, tmp_path):
     server, api = served
     assert server.console.url.startswith("http://127.0.0.1:")  # loopback unless told otherwise
     assert not _status(api)["calibrated"]
@@ -80,6 +87,7 @@ def test_operator_calibrates_tunes_and_is_refused_out_of_range(served):
         page.set_default_timeout(T)
         page.goto(server.console.url)
         wait_for_console(page)
+        hide_canvases(page)
         expect(page.get_by_text("(you)")).to_be_visible()  # the first browser holds control
 
         # Calibrate: the countdown, then the loop's answer with the measured anthropometrics.
@@ -113,7 +121,8 @@ def test_operator_calibrates_tunes_and_is_refused_out_of_range(served):
         watcher = browser.new_page(viewport={"width": 1200, "height": 800})
         watcher.set_default_timeout(T)
         watcher.goto(server.console.url)
-        wait_for_console(watcher)
+        wait_for_console(watcher, timeout_s=240.0)  # a second page loads slower (~30-50 s)
+        hide_canvases(watcher)
         holder = server.console.arbiter.holder
         expect(watcher.get_by_text(f"control: client {holder} ·")).to_be_visible()
         watcher.get_by_role("tab", name="Tune").click()
@@ -138,6 +147,9 @@ def test_operator_calibrates_tunes_and_is_refused_out_of_range(served):
             expect(page.get_by_text("Safety running")).to_be_visible()
         # The README's picture, with the latency panel and its plots.
         page.get_by_role("tab", name="Latency").click()
+        if not SCREENSHOT:  # software WebGL's cost grows with the pixels it draws
+            page.set_viewport_size({"width": 1000, "height": 640})
+        show_canvases(page)
         frames = server.console.scene.frames
         server.console.cfg.render_hz = 30.0
         deadline = time.monotonic() + 30.0  # the latency estimates need a few periods of motion
@@ -146,8 +158,10 @@ def test_operator_calibrates_tunes_and_is_refused_out_of_range(served):
         time.sleep(4.0)  # a few plot refreshes
         assert server.console.scene.frames > frames  # the 3D view follows the snapshots
         dismiss_notifications(page)
-        SCREENSHOT.parent.mkdir(parents=True, exist_ok=True)
-        page.screenshot(path=str(SCREENSHOT))
+        screenshot = Path(SCREENSHOT) if SCREENSHOT else tmp_path / "console.png"
+        screenshot.parent.mkdir(parents=True, exist_ok=True)
+        page.screenshot(path=str(screenshot), timeout=3 * T)
+        assert screenshot.stat().st_size > 10_000  # a drawn page, not an empty one
         browser.close()
     ticks = _status(api)["ticks"]
     time.sleep(0.5)

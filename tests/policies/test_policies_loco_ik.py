@@ -1,10 +1,8 @@
 """`loco-ik` in free base: the holosoma net on legs and waist, arm IK on the mapped hands.
 
-Headless, through the server's own loop in lock-step (`server.bench.loco_ik_bench.run_motion`: the
-synthetic operator streamed into `TeleopLoop`, which calibrates the Cartesian mapping on the G1's
-calibration pose and teleoperates with the product's gains and compensation). Thresholds are the
-issue's (the paper's robot reached E_pos 0.07-0.34 m). Errors are computed with
-`controller.tracking_errors`, which is tested against its definition in tests/controller.
+The parts, one at a time: the arm IK, the network's gains and masks, the gait command, the foot
+forces. Walking and reaching with the synthetic operator through the server's loop at the product's
+settings are tested in tests/server/test_server_loco_ik.py.
 """
 
 from __future__ import annotations
@@ -18,7 +16,6 @@ pytest.importorskip("holosoma_inference")
 from policies.arm_ik import ArmIK  # noqa: E402
 from policies.base import PolicyInput, RobotState  # noqa: E402
 from policies.loco_ik import LocoIKPolicy  # noqa: E402
-from server.bench.loco_ik_bench import run_motion, support_switches  # noqa: E402
 from server.io.ingest import FrameStore  # noqa: E402
 from server.loop.teleop_loop import LoopCfg, TeleopLoop  # noqa: E402
 from sim import G1ModelCfg, G1Sim, build_g1_model, g1  # noqa: E402
@@ -27,12 +24,6 @@ from sim import G1ModelCfg, G1Sim, build_g1_model, g1  # noqa: E402
 @pytest.fixture(scope="module")
 def ik_model():
     return build_g1_model(G1ModelCfg(base_mode="free", floor=False))
-
-
-def run(motion: str, duration_s: float):
-    result = run_motion(motion, duration_s, timestep=0.005)
-    print(f"{motion}: {result.simulated_s} s simulated in {result.wall_s:.1f} s")
-    return result
 
 
 def test_arm_ik_reaches_poses_of_the_arm_itself(ik_model):
@@ -117,25 +108,3 @@ def test_the_loop_reads_the_feet_carrying_the_robots_weight_while_it_stands():
     np.testing.assert_array_equal(state.q, loop.sim.q)
     np.testing.assert_array_equal(state.link_positions, loop.sim.link_poses()[0])
     np.testing.assert_array_equal(state.foot_forces, loop.sim.foot_contact_forces())
-
-
-@pytest.mark.slow
-def test_walking_and_turning_for_a_minute():
-    result = run("walk_turn", 60.0)
-    assert not result.fell
-    assert result.pelvis_height_min_m > 0.5
-    assert support_switches(result.foot_forces) > 60  # a 1 s gait: ~2 per second of walking
-    pelvis = result.tracking_errors(["pelvis"])
-    hands = result.tracking_errors(["left_hand", "right_hand"])
-    print(f"walk_turn: pelvis E_pos {pelvis.E_pos:.3f} m, hands E_l_pos {hands.E_l_pos:.3f} m")
-    assert pelvis.E_pos <= 0.35
-    assert hands.E_l_pos <= 0.08
-
-
-@pytest.mark.slow
-def test_reaching_while_standing_still():
-    result = run("reach", 30.0)
-    assert not result.fell and result.pelvis_height_min_m > 0.5
-    hands = result.tracking_errors(["left_hand", "right_hand"])
-    print(f"reach: hands E_l_pos {hands.E_l_pos:.3f} m")
-    assert hands.E_l_pos <= 0.05

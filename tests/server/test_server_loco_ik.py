@@ -7,22 +7,21 @@ import numpy as np
 import pytest
 
 from server.app.headless import HeadlessCfg, OperatorCfg, build_report
+from server.bench.loco_ik_bench import run_motion
 from server.io.ingest import FrameStore
 from server.loop.teleop_loop import LoopCfg, TeleopLoop
-from server.operators.streams import SyntheticStream
-from server.operators.synthetic_operator import MotionCfg, SyntheticOperator
+from server.operators.synthetic_operator import MotionCfg
 
 
 def run(motion: str, duration_s: float):
-    stream = SyntheticStream(SyntheticOperator(motion=MotionCfg(motion=motion)))
-    store = FrameStore()
-    cfg = HeadlessCfg(loop=LoopCfg(realtime=False, policy="loco-ik"), duration_s=duration_s,
+    """`motion` for `duration_s` through the bench's lock-step run (server/bench/loco_ik_bench.py)
+    at the product's physics step; the headless report and the (N, 2) foot forces [N]."""
+    loop_cfg = LoopCfg(realtime=False, policy="loco-ik")
+    result = run_motion(motion, duration_s, timestep=loop_cfg.timestep)
+    assert not result.fell and result.simulated_s == pytest.approx(duration_s)
+    cfg = HeadlessCfg(loop=loop_cfg, duration_s=duration_s,
                       operator=OperatorCfg(motion=MotionCfg(motion=motion)))
-    loop = TeleopLoop(cfg.loop, store, stream=stream)
-    forces = []
-    loop.listeners.append(lambda record: forces.append(record.foot_forces))
-    loop.run_lockstep(duration_s)
-    return build_report(loop, cfg, 1.0, store), np.array(forces)
+    return build_report(result.loop, cfg, result.wall_s, result.loop.store), result.foot_forces
 
 
 def support_switches(forces: np.ndarray, weight_n: float) -> int:
