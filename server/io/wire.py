@@ -133,13 +133,14 @@ def _parse(payload) -> dict:
 
 
 def _header(msg: dict) -> tuple[str, int, int, str]:
-    if "version" not in msg:
-        raise WireError("malformed", "no 'version'")
-    version = msg["version"]
-    if type(version) is not int:
-        raise WireError("malformed", "'version' must be an integer")
+    # The source first, so that every later refusal is counted under it when it is readable.
     source = msg.get("source")
     readable = source if type(source) is str and SOURCE_PATTERN.fullmatch(source) else None
+    if "version" not in msg:
+        raise WireError("malformed", "no 'version'", readable)
+    version = msg["version"]
+    if type(version) is not int:
+        raise WireError("malformed", "'version' must be an integer", readable)
     if version != WIRE_VERSION:
         raise WireError("unknown_version",
                         f"version {version} is not known; this build reads {WIRE_VERSION}",
@@ -237,8 +238,9 @@ def _to_array(poses: list, shape: tuple[int, ...], source: str) -> np.ndarray:
         raise WireError("non_finite", "a number is out of float range", source) from None
     if not np.isfinite(a).all():
         raise WireError("non_finite", "a pose has a NaN or infinite number", source)
-    # Rotation parts are within [-1, 1], so any larger number is a position.
-    if np.abs(a).max() > MAX_POSITION_M:
+    # Rotation parts are within [-1, 1], so any larger number is a position. (No pose at all:
+    # every body untracked, a full occlusion, which the body map refuses as missing_body.)
+    if a.size and np.abs(a).max() > MAX_POSITION_M:
         raise WireError("out_of_range", f"a position is more than {MAX_POSITION_M:g} m from "
                         "the origin: check the stream's units (metres)", source)
     return a

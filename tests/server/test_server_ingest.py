@@ -117,6 +117,29 @@ def test_rejections_are_counted_per_source_and_in_total():
     assert store.health(0)["mocap"].rejected == {"non_unit_quaternion": 1}  # kept when valid
 
 
+@pytest.mark.parametrize("style", ["optitrack", "steamvr"])
+def test_a_full_occlusion_and_a_bad_version_are_counted_under_their_source(style):
+    # Every body untracked (all markers occluded): no pose at all, which the body map refuses
+    # as missing bodies; the version checks come after the source is read.
+    store = FrameStore()
+    occluded = json.loads(stream(source=f"occ-{style}", style=style).payload(0))
+    for body in occluded["bodies"]:
+        body["tracked"] = False
+    assert store.receive(encode_message(occluded), 0) is None
+    versions = []
+    for n, version in enumerate(["1", 1.0, None, 99]):
+        msg = json.loads(stream(source=f"ver-{style}", style=style).payload(n))
+        msg["version"] = version
+        versions.append(msg)
+    del versions[2]["version"]  # none at all
+    for msg in versions:
+        assert store.receive(encode_message(msg), 0) is None
+    health = store.health(0)
+    assert health[f"occ-{style}"].rejected == {"missing_body": 1}
+    assert health[f"ver-{style}"].rejected == {"malformed": 3, "unknown_version": 1}
+    assert store.rejected()["malformed"] == 3  # none of them charged to no source
+
+
 def test_made_up_source_ids_cannot_grow_the_store():
     store = FrameStore(max_sources=2)
     for name in ("a", "b", "c"):
