@@ -14,7 +14,7 @@ export MUJOCO_GL ?= egl
 
 RUN_ARGS ?=
 
-.PHONY: run test install install-test lint bench clean
+.PHONY: run test install install-test lint bench clean lerobot-check
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -52,6 +52,24 @@ lint: install-test
 
 bench: install
 	$(BIN)/extremcontrol bench mapping --json -
+
+# LeRobot's own code on the project's exports (tests/lerobot_check/): a venv of its own, because
+# LeRobot 0.6.1 needs Python >= 3.12 and torch < 2.12 while the project runs on 3.11 with torch
+# 2.13. The install (~5.4 GB: LeRobot brings a CUDA torch from PyPI) is redone only when the
+# pinned requirement changes; a missing Python >= 3.12 is a one-line error (LEROBOT_PYTHON=...
+# picks one by hand).
+LEROBOT_VENV := .venv-lerobot
+LEROBOT_REQ := tests/lerobot_check/requirements.txt
+
+$(LEROBOT_VENV)/.installed: $(LEROBOT_REQ)
+	@py=$$(bash tests/lerobot_check/find_python.sh) || { echo "make lerobot-check: cannot create $(LEROBOT_VENV)" >&2; exit 1; }; \
+	if [ ! -x $(LEROBOT_VENV)/bin/python ]; then echo "creating $(LEROBOT_VENV) with $$py"; $$py -m venv $(LEROBOT_VENV); fi
+	$(LEROBOT_VENV)/bin/python -m pip install --quiet --upgrade pip
+	$(LEROBOT_VENV)/bin/python -m pip install --quiet -r $(LEROBOT_REQ)
+	touch $@
+
+lerobot-check: install-test $(LEROBOT_VENV)/.installed
+	$(BIN)/python tests/lerobot_check/run_check.py --lerobot-python $(LEROBOT_VENV)/bin/python
 
 clean:
 	rm -rf $(VENV) .pytest_cache .hypothesis

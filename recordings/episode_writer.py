@@ -33,7 +33,7 @@ from recordings.storage import (
     make_manifest,
 )
 
-__all__ = ["EpisodeFiles"]
+__all__ = ["EpisodeFiles", "episode_info", "jsonable"]
 
 
 class EpisodeFiles:
@@ -97,7 +97,7 @@ class EpisodeFiles:
         self.pending = True
 
     def add_event(self, event: dict) -> None:
-        self._events.write(json.dumps(event, separators=(",", ":"), default=_jsonable).encode()
+        self._events.write(json.dumps(event, separators=(",", ":"), default=jsonable).encode()
                            + b"\n")
         self.pending = True
 
@@ -175,24 +175,24 @@ def episode_info(episode_id: str, task: str, calibration: dict | None, meta: dic
                         "nullable": c.nullable, "unit": c.unit} for c in COLUMNS}
     return {
         "format": EPISODE_FORMAT, "version": EPISODE_VERSION, "id": episode_id, "task": task,
-        "started_unix_s": time.time(), "calibration": _jsonable(calibration),
-        "joint_names": joint_names, "meta": _jsonable(meta), "columns": columns,
+        "started_unix_s": time.time(), "calibration": jsonable(calibration),
+        "joint_names": joint_names, "meta": jsonable(meta), "columns": columns,
         "files": {"ticks": TICKS_FILE, "raw_input": RAW_FILE, "events": EVENTS_FILE},
     }
 
 
-def _jsonable(value):
+def jsonable(value):
     """numpy → plain lists and floats; non-finite floats → None (JSON has no NaN)."""
     import numpy as np
 
     if isinstance(value, dict):
-        return {str(k): _jsonable(v) for k, v in value.items()}
+        return {str(k): jsonable(v) for k, v in value.items()}
     if isinstance(value, list | tuple):
-        return [_jsonable(v) for v in value]
+        return [jsonable(v) for v in value]
     if isinstance(value, np.ndarray):
-        return _jsonable(value.tolist())
+        return jsonable(value.tolist())
     if isinstance(value, np.generic):
-        return _jsonable(value.item())
+        return jsonable(value.item())
     if isinstance(value, float) and not np.isfinite(value):
         return None
     return value

@@ -64,8 +64,14 @@ def _export_in_background(root, report: dict) -> dict:
 
 
 def attach(loop, recorder) -> Callable[[], None]:
-    """Connect `recorder` to `loop`; returns a function that disconnects it."""
-    seen = {"calibration": getattr(loop, "calibration", None)}
+    """Connect `recorder` to `loop`; returns a function that disconnects it.
+
+    Besides the ticks, the episode gets an event when the calibration ("calibration": its
+    `to_dict()`), the tuning ("tuning": ω_n, ζ, η per group, `Tuning.as_dict()`) or the policy
+    ("policy": name and base mode) changes mid-episode; per-tick kp, kd, η follow in the ticks.
+    """
+    seen = {"calibration": getattr(loop, "calibration", None),
+            "tuning": getattr(loop, "tuning", None), "policy": getattr(loop, "policy", None)}
     exports: dict = {"last": None}
     if hasattr(loop, "status_extras"):
         loop.status_extras["export"] = lambda: exports["last"]
@@ -77,6 +83,19 @@ def attach(loop, recorder) -> Callable[[], None]:
             seen["calibration"] = calibration
             if calibration is not None and recorder.is_recording:
                 recorder.on_event("calibration", calibration.to_dict(), record.time_s)
+        # Identity checks only (a change makes new objects): nothing here costs the loop.
+        tuning = getattr(loop, "tuning", None)
+        if tuning is not seen["tuning"]:
+            seen["tuning"] = tuning
+            if recorder.is_recording and hasattr(tuning, "as_dict"):
+                recorder.on_event("tuning", tuning.as_dict(), record.time_s)
+        policy = getattr(loop, "policy", None)
+        if policy is not seen["policy"]:
+            seen["policy"] = policy
+            if recorder.is_recording:
+                recorder.on_event("policy", {"policy": getattr(policy, "name", str(policy)),
+                                             "base_mode": getattr(loop, "base_mode", None)},
+                                  record.time_s)
 
     def handle(command: cmd.Recording) -> dict:
         try:

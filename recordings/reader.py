@@ -34,12 +34,19 @@ _KINDS = {c.name: c for c in COLUMNS}
 
 def iter_tick_batches(path: Path, columns: list[str] | None = None
                       ) -> Iterator[pa.RecordBatch]:
-    """The record batches of a ticks file, streaming, up to the last complete one."""
+    """The record batches of a ticks file, streaming, up to the last complete one; with
+    `columns`, only those (in that order), and only their buffers are read and decompressed."""
     if not path.is_file() or path.stat().st_size == 0:
         return
     with pa.memory_map(str(path)) as source:
         try:
             reader = ipc.open_stream(source)
+            if columns is not None:
+                fields = [reader.schema.get_field_index(c) for c in columns]
+                if -1 not in fields:  # else select() below names the missing column
+                    source.seek(0)
+                    reader = ipc.open_stream(source, options=ipc.IpcReadOptions(
+                        included_fields=sorted(set(fields))))
         except (pa.ArrowInvalid, OSError, EOFError):
             return
         while True:
@@ -78,13 +85,24 @@ def column_to_numpy(array: pa.Array, name: str, num_joints: int) -> np.ndarray:
             flat[np.asarray(array.is_null())] = np.nan
         return flat.reshape(len(array), *shape)
     if kind == "int64":
-        return pc.fill_null(array, -1).to_numpy()
+        # fill_null costs a compute kernel call per batch; most int columns have no nulls.
+        return (pc.fill_null(array, -1) if array.null_count else array).to_numpy()
     if kind == "list":
         out = np.empty(len(array), dtype=object)
         for i, v in enumerate(array.to_pylist()):
             out[i] = None if v is None else np.asarray(v, float)
         return out
     return array.to_numpy(zero_copy_only=False)
+
+
+def _arrays(batches: list[pa.RecordBatch], columns: list[str], num_joints: int
+            ) -> dict[str, np.ndarray]:
+    def joined(name: str) -> pa.Array:
+        if len(batches) == 1:
+            return batches[0].column(name)
+        return pa.concat_arrays([b.column(name) for b in batches])
+
+    return {name: column_to_numpy(joined(name), name, num_joints) for name in columns}
 
 
 class EpisodeReader:
@@ -148,11 +166,22 @@ class EpisodeReader:
     def batches(self, columns: list[str] | None = None) -> Iterator[pa.RecordBatch]:
         return iter_tick_batches(self.folder / TICKS_FILE, columns)
 
-    def iter_arrays(self, columns: list[str]) -> Iterator[dict[str, np.ndarray]]:
-        """Per record batch, {column: numpy array} (see `column_to_numpy`)."""
+    def iter_arrays(self, columns: list[str], min_rows: int = 0
+                    ) -> Iterator[dict[str, np.ndarray]]:
+        """{column: numpy array} (see `column_to_numpy`) per record batch, or per run of
+        consecutive batches holding at least `min_rows` rows (fewer, larger pieces: the
+        per-piece cost of a reader's numpy work is paid less often; the last may be shorter)."""
         n = len(self.joint_names)
+        pending: list[pa.RecordBatch] = []
+        rows = 0
         for batch in self.batches(columns):
-            yield {name: column_to_numpy(batch.column(name), name, n) for name in columns}
+            pending.append(batch)
+            rows += batch.num_rows
+            if rows >= min_rows:
+                yield _arrays(pending, columns, n)
+                pending, rows = [], 0
+        if pending:
+            yield _arrays(pending, columns, n)
 
     def arrays(self, columns: list[str]) -> dict[str, np.ndarray]:
         """Whole columns (loads them entirely: for tests, reports and short episodes)."""

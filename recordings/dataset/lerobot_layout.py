@@ -1,22 +1,37 @@
-"""The LeRobot dataset v3.0 layout: feature schema, paths, and the frames of a tick batch.
+"""The LeRobot dataset v3.0 layout: feature schema, paths, and the parquet columns.
 
     meta/info.json                                   schema, fps, counts, path templates
     meta/stats.json                                  per feature: min/max/mean/std/count/q01..q99
     meta/tasks.parquet                               task text (index) -> task_index
-    meta/episodes/chunk-000/file-000.parquet         one row per episode: ranges, tasks, stats
+    meta/episodes/chunk-000/file-000.parquet         one row per episode: ranges, tasks, stats,
+                                                     recording/* (policy, gains, tuning, gaps...)
+    meta/extremcontrol.json                          the same per episode, with the calibration,
+                                                     events and joint names (`EXPORT_META_FILE`)
     data/chunk-{chunk:03d}/file-{file:03d}.parquet   the frames, many episodes per file
     videos/{key}/chunk-{chunk:03d}/file-{file:03d}.mp4   (with --video) one file per episode
 
-Features (float32 unless said):
-    observation.state          q (J), q̇ (J), pelvis position (3), quaternion (w, x, y, z),
-                               linear velocity (3, world), angular velocity (3, pelvis frame)
-    action                     joint targets q_t (J) [rad]
-    observation.link_targets   the six mapped link targets, per link x, y, z, qw, qx, qy, qz;
-                               where a tick had none (not running) the robot's own link poses
-    observation.targets_valid  1 where the tick had mapped targets, else 0
-    observation.latency_ms     per-stage durations of the tick [ms], 0 where a stage did not run
+Features, float32 (J joints; "model" naming `<joint>.pos`/`.vel` in model order, "lerobot_g1"
+naming `kLeftHipPitch.q`/`.dq` in LeRobot's G1 motor order):
+    observation.state               model: q (J), q̇ (J), pelvis position (3), quaternion
+                                    (w, x, y, z), linear velocity (3, world), angular velocity
+                                    (3, pelvis frame); lerobot_g1: q (29) only, as LeRobot's G1
+    observation.environment_state   the operator's command: six mapped link targets (x, y, z,
+                                    qw, qx, qy, qz each; the robot's own link poses where the tick
+                                    had none), then their velocities (vx, vy, vz, wx, wy, wz each,
+                                    world frame, backward differences over the true tick spacing)
+    action                          joint targets q_t (J) [rad]
+    complementary_info.target_velocity   feedforward velocity q̇_t (J) [rad/s]
+    complementary_info.latency_ms        stage durations of the tick [ms], 0 where one did not run
+    complementary_info.flags             targets_valid, new_frame, ticks_missing_before
+    complementary_info.joint_velocity    (lerobot_g1 only) q̇ (29) [rad/s]
+    complementary_info.pelvis            (lerobot_g1 only) the 13 pelvis values of the model state
     timestamp, frame_index, episode_index, index, task_index   (LeRobot's own columns)
-    observation.images.render  (with --video) the robot rendered from the recorded states
+    observation.images.render       (with --video) the robot rendered from the recorded states
+
+LeRobot feeds `observation.*` to policies (`observation.environment_state` as the environment
+state ACT and Diffusion take) and `action` as the target; it carries `complementary_info.*`
+without feeding it to any policy. LeRobot loads a feature of shape [1] as a scalar, so every
+feature here but LeRobot's own index columns is a vector of the declared length.
 """
 
 from __future__ import annotations
@@ -25,9 +40,10 @@ import numpy as np
 import pyarrow as pa
 
 from controller.links import LINK_NAMES
+from recordings.dataset.g1_names import LEROBOT_G1_MOTORS
 from server.loop.timing import STAGES
 
-__all__ = ["CODEBASE_VERSION", "VIDEO_KEY", "build_features", "frames_from_arrays"]
+__all__ = ["CODEBASE_VERSION", "JOINT_NAMINGS", "VIDEO_KEY", "build_features", "to_arrow"]
 
 CODEBASE_VERSION = "v3.0"
 ROBOT_TYPE = "unitree_g1"
@@ -35,9 +51,11 @@ VIDEO_KEY = "observation.images.render"
 DATA_PATH = "data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet"
 VIDEO_PATH = "videos/{video_key}/chunk-{chunk_index:03d}/file-{file_index:03d}.mp4"
 EPISODES_PATH = "meta/episodes/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet"
-TICK_COLUMNS = ["q", "qd", "link_positions", "link_quats", "pelvis_linear_velocity",
-                "pelvis_angular_velocity", "action", "target_positions", "target_quats",
-                *(f"stage_ms.{s}" for s in STAGES)]
+EXPORT_META_FILE = "meta/extremcontrol.json"
+JOINT_NAMINGS = ("model", "lerobot_g1")
+FLAG_NAMES = ["targets_valid", "new_frame", "ticks_missing_before"]
+PELVIS_NAMES = [f"pelvis.{a}" for a in ("x", "y", "z", "qw", "qx", "qy", "qz", "vx", "vy", "vz",
+                                        "wx", "wy", "wz")]
 DEFAULT_FEATURES = {
     "timestamp": {"dtype": "float32", "shape": [1], "names": None},
     "frame_index": {"dtype": "int64", "shape": [1], "names": None},
@@ -47,28 +65,39 @@ DEFAULT_FEATURES = {
 }
 
 
-def state_names(joint_names: list[str]) -> list[str]:
-    pelvis = [f"pelvis.{a}" for a in ("x", "y", "z", "qw", "qx", "qy", "qz", "vx", "vy", "vz",
-                                     "wx", "wy", "wz")]
-    return [f"{n}.pos" for n in joint_names] + [f"{n}.vel" for n in joint_names] + pelvis
+def environment_state_names() -> list[str]:
+    """Names of `observation.environment_state`: 42 pose values, then 36 velocity values."""
+    pose = [f"{link}.{a}" for link in LINK_NAMES for a in ("x", "y", "z", "qw", "qx", "qy", "qz")]
+    velocity = [f"{link}.{a}" for link in LINK_NAMES
+                for a in ("vx", "vy", "vz", "wx", "wy", "wz")]
+    return pose + velocity
 
 
-def link_target_names() -> list[str]:
-    return [f"{link}.{a}" for link in LINK_NAMES for a in ("x", "y", "z", "qw", "qx", "qy", "qz")]
+def feature_names(joint_names: list[str], joint_naming: str = "model") -> dict[str, list[str]]:
+    """Names of every vector feature, by key (the joints in the export's order)."""
+    if joint_naming == "lerobot_g1":
+        joints = list(LEROBOT_G1_MOTORS)
+        names = {"observation.state": [f"{m}.q" for m in joints],
+                 "action": [f"{m}.q" for m in joints],
+                 "complementary_info.target_velocity": [f"{m}.dq" for m in joints],
+                 "complementary_info.joint_velocity": [f"{m}.dq" for m in joints],
+                 "complementary_info.pelvis": list(PELVIS_NAMES)}
+    else:
+        names = {"observation.state": [f"{n}.pos" for n in joint_names]
+                 + [f"{n}.vel" for n in joint_names] + PELVIS_NAMES,
+                 "action": [f"{n}.pos" for n in joint_names],
+                 "complementary_info.target_velocity": [f"{n}.vel" for n in joint_names]}
+    names["observation.environment_state"] = environment_state_names()
+    names["complementary_info.latency_ms"] = list(STAGES)
+    names["complementary_info.flags"] = list(FLAG_NAMES)
+    return names
 
 
-def build_features(joint_names: list[str], video: tuple[int, int] | None = None) -> dict:
+def build_features(joint_names: list[str], video: tuple[int, int] | None = None,
+                   joint_naming: str = "model") -> dict:
     """The `features` of info.json; `video` is (height, width) of the rendered video."""
-    vector = {
-        "observation.state": state_names(joint_names),
-        "action": [f"{n}.pos" for n in joint_names],
-        "observation.link_targets": link_target_names(),
-        "observation.latency_ms": list(STAGES),
-    }
     features = {key: {"dtype": "float32", "shape": [len(names)], "names": names}
-                for key, names in vector.items()}
-    features["observation.targets_valid"] = {"dtype": "float32", "shape": [1],
-                                             "names": ["targets_valid"]}
+                for key, names in feature_names(joint_names, joint_naming).items()}
     if video is not None:
         height, width = video
         features[VIDEO_KEY] = {"dtype": "video", "shape": [height, width, 3],
@@ -87,23 +116,6 @@ def arrow_schema(features: dict) -> pa.Schema:
             dtype = pa.list_(dtype, ft["shape"][0])
         fields.append(pa.field(key, dtype))
     return pa.schema(fields)
-
-
-def frames_from_arrays(a: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
-    """The vector features of a batch of ticks (numpy from `EpisodeReader.iter_arrays`)."""
-    n = len(a["q"])
-    state = np.concatenate([a["q"], a["qd"], a["link_positions"][:, 0], a["link_quats"][:, 0],
-                            a["pelvis_linear_velocity"], a["pelvis_angular_velocity"]], axis=1)
-    valid = ~np.isnan(a["target_positions"]).any(axis=(1, 2))
-    own = np.concatenate([a["link_positions"], a["link_quats"]], axis=2)
-    targets = np.concatenate([a["target_positions"], a["target_quats"]], axis=2)
-    targets = np.where(valid[:, None, None], targets, own).reshape(n, -1)
-    latency = np.nan_to_num(np.stack([a[f"stage_ms.{s}"] for s in STAGES], axis=1), nan=0.0)
-    return {"observation.state": state.astype(np.float32),
-            "action": a["action"].astype(np.float32),
-            "observation.link_targets": targets.astype(np.float32),
-            "observation.latency_ms": latency.astype(np.float32),
-            "observation.targets_valid": valid.astype(np.float32)}
 
 
 def next_file(chunk: int, file: int, chunks_size: int) -> tuple[int, int]:

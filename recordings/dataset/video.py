@@ -3,8 +3,11 @@ angles), drawn by MuJoCo's offscreen renderer, encoded to MP4 with PyAV.
 
 Rendering runs in a child process (`python -m recordings.dataset.video ...`), because MuJoCo
 picks its GL backend once per process from MUJOCO_GL: the parent tries EGL, then OSMesa (or only
-the backend MUJOCO_GL names). The video has one frame per tick at the policy rate, as LeRobot
-expects (frame i at i / fps). PyAV is needed only here (`pip install av`), never for recording.
+the backend MUJOCO_GL names). The video has one frame per recorded tick at the policy rate, each
+shown at its tick's true time (pts = ticks since the episode's first tick, time base 1/fps), the
+same timestamps the data frames carry: where the recording lacks ticks the video has a gap too,
+so LeRobot's decoder still finds every frame at its row's timestamp. PyAV is needed only here
+(`pip install av`), never for recording.
 """
 
 from __future__ import annotations
@@ -29,7 +32,8 @@ def render_episode_video(episode: Path, out: Path, *, width: int, height: int, f
     """Render `episode` to the MP4 `out`.
 
     Returns:
-        {"frames", "info" (LeRobot's video.* keys), "stats" (per channel, (3, 1, 1), in [0, 1])}.
+        {"frames", "duration_s" (last frame's time + one period [s]), "info" (LeRobot's video.*
+        keys), "stats" (per channel, (3, 1, 1), in [0, 1])}.
 
     Raises:
         RecordingError: No GL backend could render, or PyAV is missing.
@@ -77,6 +81,8 @@ def _channel_stats(hist: np.ndarray, frames: int) -> dict:
 
 
 def _render(args: argparse.Namespace) -> None:
+    from fractions import Fraction
+
     import av
     import mujoco
     from tqdm import tqdm
@@ -98,11 +104,14 @@ def _render(args: argparse.Namespace) -> None:
     stream.width, stream.height, stream.pix_fmt = args.width, args.height, "yuv420p"
     hist = np.zeros((3, 256), np.int64)
     frames = 0
+    first_tick = last_tick = None
     bar = tqdm(total=reader.num_ticks, unit="frame", desc=f"render {reader.id}",
                disable=args.quiet, file=sys.stderr)
     try:
-        for a in reader.iter_arrays(["q", "link_positions", "link_quats"]):
+        for a in reader.iter_arrays(["tick", "q", "link_positions", "link_quats"]):
             for k in range(len(a["q"])):
+                first_tick = int(a["tick"][k]) if first_tick is None else first_tick
+                last_tick = int(a["tick"][k])
                 # The pelvis is the free joint's body: its pose is the free joint's qpos.
                 data.qpos[free:free + 3] = a["link_positions"][k, 0]
                 data.qpos[free + 3:free + 7] = a["link_quats"][k, 0]
@@ -113,7 +122,9 @@ def _render(args: argparse.Namespace) -> None:
                 image = renderer.render()
                 for c in range(3):
                     hist[c] += np.bincount(image[::4, ::4, c].reshape(-1), minlength=256)
-                for packet in stream.encode(av.VideoFrame.from_ndarray(image, format="rgb24")):
+                frame = av.VideoFrame.from_ndarray(image, format="rgb24")
+                frame.pts, frame.time_base = last_tick - first_tick, Fraction(1, args.fps)
+                for packet in stream.encode(frame):
                     container.mux(packet)
                 frames += 1
                 bar.update(1)
@@ -130,7 +141,9 @@ def _render(args: argparse.Namespace) -> None:
                 "video.is_depth_map": False, "video.fps": int(video.base_rate),
                 "video.channels": 3, "has_audio": False}
     os.replace(tmp, args.out)
-    result = {"frames": frames, "info": info, "stats": _channel_stats(hist, frames)}
+    duration = 0.0 if first_tick is None else (last_tick - first_tick + 1) / args.fps
+    result = {"frames": frames, "duration_s": duration, "info": info,
+              "stats": _channel_stats(hist, frames)}
     args.result.write_text(json.dumps(result))
 
 

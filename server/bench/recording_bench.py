@@ -14,6 +14,7 @@ Three parts, numbers as JSON:
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import shutil
 import sys
@@ -76,7 +77,8 @@ def _fast(root: Path, ticks: int) -> tuple[dict, str]:
     start = time.perf_counter()
     episode = recorder.start("benchmark", None, meta)
     for k in range(ticks):
-        record = records[k % len(records)]
+        # Ticks numbered on (the exporter refuses a tick count that goes back).
+        record = dataclasses.replace(records[k % len(records)], tick=k + 1, time_s=k / 50.0)
         t0 = time.perf_counter_ns()
         recorder.on_tick(record)
         costs[k] = time.perf_counter_ns() - t0

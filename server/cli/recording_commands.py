@@ -38,6 +38,9 @@ def add_export(commands: argparse._SubParsersAction) -> None:
                    help="dataset format (LeRobot v3.0)")
     p.add_argument("--out", required=True, help="dataset folder to create")
     p.add_argument("--root", default="data", help="data folder holding episodes/")
+    p.add_argument("--joint-naming", choices=("model", "lerobot_g1"),
+                   help="joint names: the model's (<joint>.pos/.vel, state = q, q̇, pelvis; the "
+                        "default) or LeRobot's G1 robot's (kLeftHipPitch.q, state = the 29 q)")
     p.add_argument("--video", action="store_true",
                    help="render a video per episode from the recorded states (needs PyAV)")
     p.add_argument("--video-size", metavar="WxH", help="video size in px")
@@ -60,7 +63,8 @@ def add_export(commands: argparse._SubParsersAction) -> None:
             size["video_size"] = (width, height)
         summary = export_lerobot(ExportCfg(
             out=Path(args.out), root=Path(args.root), episodes=args.episodes or None,
-            video=args.video, overwrite=args.overwrite, **size, **given(args, vcodec="vcodec")))
+            video=args.video, overwrite=args.overwrite, **size,
+            **given(args, vcodec="vcodec", joint_naming="joint_naming")))
         print(json.dumps(summary))
         return 0
 

@@ -26,6 +26,12 @@ def test_export_command_writes_a_dataset_and_reports_user_errors(tmp_path, recor
     assert "exists" in err and "Traceback" not in err
     assert main(["export", "--out", str(tmp_path / "x"), "--root", str(root), "nope"]) == 2
     assert "no episode 'nope'" in capsys.readouterr().err
+    # LeRobot's G1 names need the G1's joints (these are synthetic): refused, nothing written.
+    assert main(["export", "--out", str(tmp_path / "g1"), "--root", str(root),
+                 "--joint-naming", "lerobot_g1"]) == 2
+    err = capsys.readouterr().err
+    assert "needs the G1's 29 joints" in err and "Traceback" not in err
+    assert not (tmp_path / "g1").exists()
 
 
 def test_episodes_command_lists_and_recovers(tmp_path, record, capsys, meta):

@@ -42,13 +42,15 @@ def recorded(tmp_path_factory):
         loop.run_lockstep(2.0)  # the loop calibrates 1 s after the first frame
         started = loop.submit(cmd.Recording("start", task="reciprocate"))
         first_tick = loop.ticks + 1
-        loop.run_lockstep(4.0)
+        loop.run_lockstep(3.5)
+        retuned = loop.submit(cmd.SetTuning(eta=0.8))  # mid-episode: an event, and the gains
+        loop.run_lockstep(0.5)
         stopped = loop.submit(cmd.Recording("stop"))
         loop.run_lockstep(0.04)
         bad = loop.submit(cmd.Recording("pause"))
         loop.run_lockstep(0.02)
     return {"root": root, "loop": loop, "start": started.result(0), "stop": stopped.result(0),
-            "bad": bad, "first_tick": first_tick}
+            "bad": bad, "first_tick": first_tick, "retuned": retuned.result(0)}
 
 
 @pytest.mark.slow
@@ -69,6 +71,14 @@ def test_a_lockstep_run_is_recorded_through_attach(recorded):
     # 120 Hz input for 4 s, every message in the raw stream.
     assert abs(reader.manifest["raw_messages"] - 480) <= 3
     assert reader.manifest["raw_by_source"] == {"synthetic": reader.manifest["raw_messages"]}
+    # The tuning change is an event of the episode, and the per-tick η follows it.
+    (event,) = [e for e in reader.events() if e["kind"] == "tuning"]
+    assert event["data"] == recorded["retuned"] and event["data"]["eta"]["arms"] == 0.8
+    rows = reader.arrays(["eta", "time_s"])
+    arms = [i for i, n in enumerate(reader.joint_names) if "shoulder" in n or "elbow" in n]
+    changed = int(np.argmax(rows["eta"][:, arms[0]] != rows["eta"][0, arms[0]]))
+    assert rows["eta"][0, arms[0]] == 0.9 and (rows["eta"][changed:, arms] == 0.8).all()
+    assert rows["time_s"][changed] == event["time_s"]  # the first tick under the new tuning
 
 
 @pytest.mark.slow

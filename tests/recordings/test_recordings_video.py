@@ -1,6 +1,8 @@
 """`--video`: each episode rendered from its recorded states with MuJoCo's offscreen renderer,
 stored as LeRobot expects (one MP4 per episode under videos/, the video feature in info.json,
-from/to timestamps in the episodes table). Tiny: a few frames at 64×48."""
+from/to timestamps in the episodes table), every frame shown at its tick's true time, so an
+episode with ticks missing has the same gap in its video as in its data. Tiny: a few frames at
+64×48."""
 
 from __future__ import annotations
 
@@ -27,11 +29,12 @@ def g1_joint_names():
 @pytest.mark.slow
 def test_video_export(tmp_path, meta, g1_joint_names):
     root = tmp_path / "data"
-    lengths = (4, 3)
+    ticks = ([0, 1, 4, 5], [0, 1, 2])  # the first episode lacks ticks 2 and 3
+    lengths = tuple(len(t) for t in ticks)
     with Recorder(root) as rec:
-        for n in lengths:
+        for kept in ticks:
             rec.start("walk", None, {**meta, "joint_names": g1_joint_names})
-            for k in range(n):
+            for k in kept:
                 tick = synthetic_tick(k)
                 links, quats = tick.link_positions.copy(), tick.link_quats.copy()
                 links[0] = [0.0, 0.3 * k, 0.78]  # the pelvis walks sideways through the view
@@ -49,17 +52,22 @@ def test_video_export(tmp_path, meta, g1_joint_names):
     assert info["video_path"] == ("videos/{video_key}/chunk-{chunk_index:03d}/"
                                   "file-{file_index:03d}.mp4")
     episodes = pq.read_table(out / "meta/episodes/chunk-000/file-000.parquet").to_pylist()
-    for e, (n, row) in enumerate(zip(lengths, episodes, strict=True)):
+    for e, (kept, row) in enumerate(zip(ticks, episodes, strict=True)):
+        n = len(kept)
         key = "videos/observation.images.render"
         assert (row[f"{key}/chunk_index"], row[f"{key}/file_index"]) == (0, e)
         assert row[f"{key}/from_timestamp"] == 0.0
-        assert row[f"{key}/to_timestamp"] == pytest.approx(n / 50)
+        assert row[f"{key}/to_timestamp"] == pytest.approx((kept[-1] + 1) / 50)
         path = out / info["video_path"].format(video_key="observation.images.render",
                                                chunk_index=0, file_index=e)
         with av.open(str(path)) as container:
             stream = container.streams.video[0]
-            frames = [f.to_ndarray(format="rgb24") for f in container.decode(stream)]
+            decoded = list(container.decode(stream))
+            frames = [f.to_ndarray(format="rgb24") for f in decoded]
             assert int(stream.base_rate) == 50
+        # Each frame at its tick's time, as the data rows' timestamps (tick / 50 Hz).
+        np.testing.assert_allclose([float(f.time) for f in decoded], np.array(kept) / 50,
+                                   atol=1e-6)
         assert len(frames) == n and frames[0].shape == (48, 64, 3)
         # The robot moved between the first and the last frame, so the pictures differ.
         assert np.abs(frames[0].astype(int) - frames[-1].astype(int)).mean() > 1.0
