@@ -120,9 +120,18 @@ def test_the_console_redraws_a_simulation_the_loop_rebuilt():
     try:
         first = console.scene
         assert first.source_model is loop.sim.model
-        future = loop.submit(cmd.SetPolicy("ik"))  # a new policy rebuilds the simulation
+        # A new policy in the same base mode: a new simulation on the same compiled model
+        # (sim.shared_g1_model), so the scene stays and draws the new simulation's state.
+        sim, frames = loop.sim, first.frames
+        future = loop.submit(cmd.SetPolicy("ik"))
         loop.tick()
-        assert future.result(timeout=1.0)["policy"] == "ik"
+        assert future.result(timeout=1.0)["policy"] == "ik" and loop.sim is not sim
+        console._render(loop.snapshot)
+        assert console.scene is first and first.frames == frames + 1
+        # Another base mode is another model: the scene is rebuilt for it.
+        future = loop.submit(cmd.SetPolicy("loco-ik"))
+        loop.tick()
+        assert future.result(timeout=5.0)["base_mode"] == "free"
         console._render(loop.snapshot)
         assert console.scene is not first and console.scene.source_model is loop.sim.model
         assert console.scene.frames == 1 and console.render_ms

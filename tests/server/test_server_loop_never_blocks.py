@@ -294,12 +294,14 @@ def test_no_api_command_blocks_the_loop(served, tmp_path):
                                                 in zip(spans, during, strict=True)})
     print(f"median: {1e3 * statistics.median(during):.0f} ms with commands, "
           f"{1e3 * statistics.median(quiet):.0f} ms without")
-    # A command costs the loop at most one tick period beyond what the machine itself does (a
-    # policy switch compiled its model on the worker thread before: 0.3-1.3 s of held GIL).
+    # A command costs the loop at most one tick period beyond what the machine itself does.
     assert statistics.median(during) <= statistics.median(quiet) + period_s, (during, quiet)
+    # A policy switch compiled its model on the worker thread before, holding the GIL 0.3-1.3 s
+    # (longest gaps 67-494 ms); now 29-94 ms, a garbage collection of this long-lived test
+    # process included.
     policy_gaps = [gap for (name, _, _), gap in zip(spans, during, strict=True)
                    if name.startswith("/api/policy") and "checkpoint" not in name]
-    assert max(policy_gaps) <= max(quiet) + period_s, (policy_gaps, quiet)
+    assert max(policy_gaps) < 0.25, (policy_gaps, quiet)
 
     commands = status()["commands"]
     assert commands["in_flight"] == 0 and commands["applied"] >= 16
