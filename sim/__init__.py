@@ -41,7 +41,6 @@ from sim.model import (
     build_g1_spec,
     load_g1_spec,
     shared_g1_model,
-    warm_g1_models,
 )
 from sim.oscillation import DampedMode, dominant_mode
 from sim.pd_rollout import PDRollout, g1_pd_model, pd_servo_spec
@@ -72,7 +71,6 @@ __all__ = [
     "UnknownJointError",
     "build_g1_model",
     "shared_g1_model",
-    "warm_g1_models",
     "build_g1_spec",
     "calibrate_impedance",
     "calibration_link_poses",

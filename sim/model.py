@@ -224,8 +224,8 @@ def shared_g1_model(cfg: G1ModelCfg | None = None) -> mujoco.MjModel:
     Why shared rather than compiled or copied per simulation: compiling reads the menagerie's
     files and copying moves its ~70 MB of mesh data, and both hold Python's GIL for 0.3-1 s. A
     server that builds a new simulation on a worker thread (a policy switch) would stall its loop
-    thread that long; fetching a shared model takes microseconds. `warm_g1_models` compiles ahead,
-    before the loop runs. Use `build_g1_model` for a model to change.
+    thread that long; fetching a shared model takes microseconds, and the server compiles its
+    models before its loop runs. Use `build_g1_model` for a model to change.
     """
     cfg = cfg or G1ModelCfg()
     key = dataclasses.astuple(cfg)
@@ -234,9 +234,3 @@ def shared_g1_model(cfg: G1ModelCfg | None = None) -> mujoco.MjModel:
         if model is None:
             model = _SHARED[key] = build_g1_model(cfg)
         return model
-
-
-def warm_g1_models(configs) -> None:
-    """Compile each G1ModelCfg in `configs` now, so that later `shared_g1_model` calls are free."""
-    for cfg in configs:
-        shared_g1_model(cfg)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import hashlib
+import threading
 from pathlib import Path
 
 import pytest
@@ -60,3 +61,28 @@ def meta():
 @pytest.fixture
 def calibration():
     return dict(CALIBRATION)
+
+
+@pytest.fixture
+def hold_writer():
+    """`hold_writer(recorder)` makes the recorder's writer thread wait before it handles anything
+    (a stuck disk): it takes nothing from the queue until the returned lock is released."""
+    gates: list[threading.Lock] = []
+
+    def hold(recorder: Recorder) -> threading.Lock:
+        gate = threading.Lock()
+        gate.acquire()
+        handled = recorder._writer.handle
+
+        def stuck(kind, item):
+            with gate:
+                handled(kind, item)
+
+        recorder._writer.handle = stuck
+        gates.append(gate)
+        return gate
+
+    yield hold
+    for gate in gates:  # a failed test must not leave a writer waiting forever
+        if gate.locked():
+            gate.release()

@@ -8,7 +8,6 @@ from __future__ import annotations
 import json
 import os
 import random
-import threading
 import time
 
 import pytest
@@ -163,20 +162,13 @@ def test_a_truncated_head_that_alone_would_be_a_valid_frame_is_still_rejected(tm
     assert replayed.receive(stored) is None and replayed.rejected()["malformed"] == 1
 
 
-def test_the_queue_holds_a_bounded_number_of_raw_bytes_when_the_disk_is_stuck(tmp_path):
+def test_the_queue_holds_a_bounded_number_of_raw_bytes_when_the_disk_is_stuck(tmp_path,
+                                                                            hold_writer):
     cfg = RecorderCfg(flush_interval_s=0.05, raw_queue_bytes=512 * 1024)
     rec = Recorder(tmp_path / "data", cfg)
     try:
         rec.start("stuck disk", None, META)
-        gate = threading.Lock()
-        gate.acquire()
-        handled = rec._writer.handle
-
-        def stuck(kind, item):
-            with gate:
-                handled(kind, item)
-
-        rec._writer.handle = stuck
+        gate = hold_writer(rec)
         payload = b"{" + b" " * 60_000 + b"}"  # an accepted-size payload
         for k in range(40):  # 1 s apart: the bucket is never the limit here
             rec.on_raw("big", k * 1_000_000_000, payload)

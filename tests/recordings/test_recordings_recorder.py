@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import json
 import os
-import threading
 
 import numpy as np
 import pyarrow.ipc as ipc
@@ -135,20 +134,11 @@ def test_start_rejects_meta_without_joint_names_or_rate(recorder, meta):
     assert not recorder.is_recording
 
 
-def test_loop_side_never_raises_and_a_full_queue_drops_and_counts(tmp_path, meta):
+def test_loop_side_never_raises_and_a_full_queue_drops_and_counts(tmp_path, meta, hold_writer):
     rec = Recorder(tmp_path / "data", RecorderCfg(queue_size=8, flush_interval_s=0.05))
     try:
         rec.start("slow disk", None, meta)
-        # Hold the writer: while it waits on this lock it takes nothing from the queue.
-        gate = threading.Lock()
-        gate.acquire()
-        handled = rec._writer.handle
-
-        def stuck(kind, item):
-            with gate:
-                handled(kind, item)
-
-        rec._writer.handle = stuck
+        gate = hold_writer(rec)
         for k in range(40):
             rec.on_tick(synthetic_tick(k))
         rec.on_tick(object())  # a broken record must not raise on the loop side either
