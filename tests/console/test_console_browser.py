@@ -1,5 +1,8 @@
 """The console in a real headless Chromium against a real running server (zenoh on loopback, the
-loop thread, the API): calibrate, tune η, an out-of-range ω_n refused, control held by one browser.
+loop thread, the API): calibrate, tune η, an out-of-range ω_n refused, changes made elsewhere
+shown. Who holds control among several browsers is tested on the arbiter
+(tests/console/test_console_control.py): a second page here loaded in 26-52 s and in one CI run
+of three not within 240 s.
 
 Software WebGL makes every page action take seconds here while the 3D view draws, so this is one
 test function that walks the operator's path with the page's canvases hidden (the panels are plain
@@ -115,21 +118,6 @@ def test_operator_calibrates_tunes_and_is_refused_out_of_range(served, tmp_path)
         page.get_by_role("button", name="Apply").click()
         expect(page.get_by_text("omega_n must be within").first).to_be_visible()
         expect(omega).to_have_value("10")
-        assert api.get("/api/tuning").json() == tuning
-
-        # A second browser watches: it sees who holds control, and its commands are refused.
-        watcher = browser.new_page(viewport={"width": 1200, "height": 800})
-        watcher.set_default_timeout(T)
-        watcher.goto(server.console.url)
-        wait_for_console(watcher, timeout_s=240.0)  # a second page loads slower (~30-50 s)
-        hide_canvases(watcher)
-        holder = server.console.arbiter.holder
-        expect(watcher.get_by_text(f"control: client {holder} ·")).to_be_visible()
-        watcher.get_by_role("tab", name="Tune").click()
-        watcher.get_by_label("η legs").fill("0.3")
-        watcher.get_by_role("button", name="Apply").click()
-        expect(watcher.get_by_text("holds control").first).to_be_visible()
-        watcher.close()
         assert api.get("/api/tuning").json() == tuning
 
         # A change made elsewhere (the API) shows in the panel.
