@@ -7,7 +7,8 @@ import importlib
 import pytest
 
 PACKAGES = ["controller", "sim", "policies", "server", "server.io", "server.loop",
-            "server.operators", "server.cli", "console", "recordings", "recordings.dataset"]
+            "server.operators", "server.operators.bridges", "server.cli", "console", "recordings",
+            "recordings.dataset"]
 
 
 @pytest.mark.parametrize("package", PACKAGES)
