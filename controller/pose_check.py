@@ -13,7 +13,8 @@ import numpy as np
 from controller.errors import CalibrationError
 from controller.links import LEFT_FOOT, LEFT_HAND, LINK_NAMES, PELVIS, RIGHT_FOOT, RIGHT_HAND
 
-__all__ = ["calibration_frame", "check_calibration_pose", "finite_problems"]
+__all__ = ["calibration_frame", "check_calibration_pose", "check_stillness", "finite_problems",
+           "mean_sample"]
 
 # Plausible pelvis tracker heights [m], adults with the tracker on the hips or the belt.
 PELVIS_HEIGHT_RANGE = (0.6, 1.3)
@@ -22,7 +23,9 @@ SHOULDER_OVER_PELVIS = 1.45
 # Allowed hand height error around that estimate, as fractions of the pelvis height.
 HAND_BELOW_TOLERANCE = 0.2
 HAND_ABOVE_TOLERANCE = 0.3
-MAX_HAND_HEIGHT_DIFFERENCE = 0.15  # [m]
+# [m]; a real person holds this easily, and 5 cm over a 0.4 m hand spread tilts the operator's
+# measured shoulder line (and so the arm mapping) by 7 degrees.
+MAX_HAND_HEIGHT_DIFFERENCE = 0.05
 MIN_HAND_FORWARD = 0.25  # [m] in front of the pelvis, arms straight forward
 HAND_SPREAD_RANGE = (0.1, 0.9)  # [m] lateral distance between the hands
 MAX_ARM_LENGTH_DIFFERENCE = 0.25  # relative to the longer arm
@@ -31,6 +34,11 @@ MIN_FOOT_HEIGHT = -0.1  # [m]
 MAX_FOOT_FORWARD = 0.3  # [m] from the pelvis, either way
 MAX_FOOT_LATERAL = 0.4  # [m] from the pelvis, either side
 QUAT_NORM_TOLERANCE = 1e-3
+STILL_WINDOW_S = 0.5  # [s] of frames the stillness check looks at
+# [m]: the farthest any link may stray from its mean over the window. Standing still, a person's
+# hands sway ~1 cm; a hand that is still moving into the pose covers more in half a second.
+MAX_STILL_DEVIATION = 0.03
+MIN_WINDOW_COVERAGE = 0.8  # of STILL_WINDOW_S, for the check to judge at all
 
 _MIN_HEADING_DISTANCE = 1e-6  # [m]
 
@@ -38,11 +46,14 @@ _MIN_HEADING_DISTANCE = 1e-6  # [m]
 def calibration_frame(human_positions) -> tuple[np.ndarray, float]:
     """Origin and heading of the calibration frame C.
 
-    The origin is the floor point (z = 0) under the pelvis. The heading is the horizontal
-    direction from the pelvis to the midpoint of the two hands: in the calibration pose both arms
-    point straight forward, so this is the operator's facing direction however the pelvis tracker
-    is mounted. (The paper's code takes the yaw of the pelvis tracker itself, which is right only
-    if that tracker's x axis points forward.)
+    The origin is the floor point (z = 0) under the pelvis tracker. The heading is the horizontal
+    direction from the midpoint of the feet to the midpoint of the hands: in the calibration pose
+    both arms point straight forward, and both midpoints lie on the body's centre line however
+    the trackers are mounted, so neither a rotated tracker nor a pelvis tracker worn off the
+    centre line turns it (the paper's code takes the pelvis tracker's own yaw, right only if its
+    x axis points forward; the pelvis → hands direction turned ~1.2 degrees per cm of pelvis
+    offset). One hand ahead of the other or one foot ahead moves its midpoint along the heading,
+    not across it.
 
     Args:
         human_positions: Human link positions in the world frame, shape (6, 3), in [m].
@@ -51,17 +62,69 @@ def calibration_frame(human_positions) -> tuple[np.ndarray, float]:
         The origin, shape (3,), in [m], and the heading yaw about +z in [rad].
 
     Raises:
-        CalibrationError: If the hands' midpoint is straight above or below the pelvis.
+        CalibrationError: If the hands' midpoint is straight above or below the feet's.
     """
     p = np.asarray(human_positions, dtype=float)
     origin = np.array([p[PELVIS, 0], p[PELVIS, 1], 0.0])
-    forward = 0.5 * (p[LEFT_HAND] + p[RIGHT_HAND]) - p[PELVIS]
+    forward = 0.5 * (p[LEFT_HAND] + p[RIGHT_HAND]) - 0.5 * (p[LEFT_FOOT] + p[RIGHT_FOOT])
     if np.hypot(forward[0], forward[1]) < _MIN_HEADING_DISTANCE:
         raise CalibrationError(
             "cannot tell which way the operator faces: the hands are straight above or below the "
-            "pelvis; stretch both arms straight forward at shoulder height"
+            "feet; stretch both arms straight forward at shoulder height"
         )
     return origin, float(np.arctan2(forward[1], forward[0]))
+
+
+def mean_sample(positions, quats) -> tuple[np.ndarray, np.ndarray]:
+    """The mean pose of a window of samples: positions averaged, each link's quaternions averaged
+    after aligning their signs with the newest (q and −q are one rotation) and renormalised, a
+    close approximation of the rotation mean for the small spread of a held pose.
+
+    Args:
+        positions: Shape (T, 6, 3), in [m].
+        quats: Shape (T, 6, 4), (w, x, y, z).
+
+    Returns:
+        Positions (6, 3) and unit quaternions (6, 4).
+    """
+    p = np.asarray(positions, dtype=float)
+    q = np.asarray(quats, dtype=float)
+    signs = np.where(np.sum(q * q[-1:], axis=-1, keepdims=True) < 0.0, -1.0, 1.0)
+    mean_q = (signs * q).mean(axis=0)
+    norms = np.linalg.norm(mean_q, axis=-1, keepdims=True)
+    return p.mean(axis=0), mean_q / np.where(norms > 0, norms, 1.0)
+
+
+def check_stillness(times_s, positions, window_s: float = STILL_WINDOW_S) -> list[str]:
+    """Problems with the operator's stillness over the last `window_s`; empty when still.
+
+    Args:
+        times_s: Arrival times of the samples, shape (T,), increasing, in [s] (any clock).
+        positions: Link positions of the samples, shape (T, 6, 3), in [m].
+        window_s: The span judged, ending at the newest sample [s]; 0 judges nothing.
+
+    Returns:
+        One sentence per problem: too short a history to judge, or the links that moved more than
+        MAX_STILL_DEVIATION from their mean, by how much.
+    """
+    t = np.asarray(times_s, dtype=float)
+    p = np.asarray(positions, dtype=float)
+    if t.size == 0:
+        return ["no frames yet: is the streamer running?"]
+    if window_s <= 0.0:
+        return []  # one frame judged: nothing to say about stillness
+    inside = t >= t[-1] - window_s
+    t, p = t[inside], p[inside]
+    if t.size < 3 or t[-1] - t[0] < MIN_WINDOW_COVERAGE * window_s:
+        return [f"hold the pose still for {window_s:g} s (only {t[-1] - t[0]:.2f} s of frames "
+                "so far)"]
+    deviation = np.linalg.norm(p - p.mean(axis=0), axis=-1).max(axis=0)  # (6,)
+    moving = [f"{LINK_NAMES[i].replace('_', ' ')} {100 * deviation[i]:.1f} cm"
+              for i in np.argsort(-deviation) if deviation[i] > MAX_STILL_DEVIATION]
+    if not moving:
+        return []
+    return [f"hold still: in the last {window_s:g} s the " + ", ".join(moving) + " moved (at "
+            f"most {100 * MAX_STILL_DEVIATION:g} cm allowed)"]
 
 
 def finite_problems(p: np.ndarray, q: np.ndarray) -> list[str]:
@@ -151,9 +214,11 @@ def check_calibration_pose(human_positions, human_quats) -> list[str]:
                     "straight forward to shoulder height"
                 )
     if abs(lh[2] - rh[2]) > MAX_HAND_HEIGHT_DIFFERENCE:
+        low, high = ("right", "left") if rh[2] < lh[2] else ("left", "right")
         problems.append(
-            f"hands are at different heights (left {lh[2]:.2f} m, right {rh[2]:.2f} m): hold "
-            "both arms level at shoulder height"
+            f"{low} hand {100 * abs(lh[2] - rh[2]):.1f} cm lower than the {high}: raise it, "
+            f"both arms level at shoulder height (at most {100 * MAX_HAND_HEIGHT_DIFFERENCE:g} cm "
+            "apart)"
         )
     if lh[0] > 0.0 and rh[0] > 0.0:
         difference = abs(lh[0] - rh[0]) / max(lh[0], rh[0])

@@ -111,6 +111,9 @@ class Policy(ABC):
         feedforward_mask: (29,) bool, joints on which the server's velocity feedforward (eta)
             may act; elsewhere eta is 0, as for joints driven by a network trained without
             feedforward (None: all joints, the server's own per-joint eta).
+        engage_orientations: Whether a soft engage (controller/engage.py) blends the link
+            targets' orientations as well as their positions; False hands the operator's
+            orientations to the policy at once and blends positions only.
     """
 
     name: str = "policy"
@@ -119,6 +122,7 @@ class Policy(ABC):
     gains: tuple[np.ndarray, np.ndarray] | None = None
     gain_mask: np.ndarray | None = None
     feedforward_mask: np.ndarray | None = None
+    engage_orientations: bool = True
 
     def __init__(self, joint_names: list[str] | tuple[str, ...]):
         self.joint_names = tuple(joint_names)

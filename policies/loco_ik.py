@@ -133,6 +133,11 @@ class LocoIKPolicy(Policy):
         cfg: Settings.
     """
 
+    # The warm-started arm IK (policies/arm_ik.py) folds into a joint-limit minimum and stays
+    # there (hands 1.6-1.8 rad off) when the hands' targets turn from the standing pose to the
+    # calibration pose along a slerp while their positions travel (walk_turn, measured); with
+    # the orientations given at once it does not. The positions still blend.
+    engage_orientations = False
     name = "loco-ik"
     base_mode = "free"
 

@@ -54,7 +54,10 @@ def replay_episode(episode: str | Path, root: str | Path = "data", *, policy: st
         zeta=float(tuning.get("zeta", 1.0)),
         eta=float(eta if eta is not None else etas.get("arms", 0.9)),
         eta_indirect=float(tuning.get("eta_indirect", 0.0)), realtime=False,
-        auto_calibrate_after_s=None if replay.calibration else 1.0)
+        auto_calibrate_after_s=None if replay.calibration else 1.0,
+        # The episode was recorded engaged: its targets are the mapped ones from its first tick,
+        # so the replay hands them over at once too (no soft engage), to compare like with like.
+        engage_s=0.0)
     store = FrameStore(stale_after_s=cfg.safety.stale_after_s)
     loop = TeleopLoop(cfg, store, stream=replay)
     if replay.calibration:

@@ -31,6 +31,7 @@ class CalibrationPanel(Panel):
                                      "the calibration (letters, digits, _ - .)")
         self.button = gui.add_button("Calibrate", icon=viser.Icon.USER, color="green")
         self.button.on_click(self._calibrate)
+        self.check = gui.add_markdown("")  # the pose check, live, before Calibrate
         self.answer = gui.add_markdown("")
         self.result = gui.add_markdown("Not calibrated yet.")
         with gui.add_folder("Saved calibrations"):
@@ -109,6 +110,13 @@ class CalibrationPanel(Panel):
         status = view.status
         put(self.result, "content", calibration_markdown(status.get("calibration"),
                                                          status.get("calibration_name")))
+        check = status.get("calibration_check") or {}
+        if check.get("ready"):
+            put(self.check, "content", "**Pose check:** ✔ in the pose and still: ready to "
+                                       "calibrate")
+        elif check:
+            put(self.check, "content", "**Pose check:**\n" + "\n".join(
+                f"- {problem}" for problem in check.get("problems", ())))
         error = status.get("calibration_error")
         if error and not status.get("calibrated"):
             put(self.answer, "content", f"✖ **automatic calibration refused:** {error}")

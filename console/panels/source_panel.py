@@ -69,6 +69,13 @@ class SourcePanel(Panel):
             self.resume = gui.add_button("Resume", icon=viser.Icon.PLAYER_PLAY, color="orange",
                                          disabled=True)
             self.resume.on_click(lambda _: self.session.send(cmd.Resume()))
+            # Resume refuses while the operator's hands map far from the robot's; this one
+            # engages anyway, the targets travelling there over the soft-engage time.
+            self.resume_anyway = gui.add_button(
+                "Resume anyway (far pose)", icon=viser.Icon.PLAYER_PLAY, disabled=True,
+                hint="engage even though the operator's hands are far from the robot's: the "
+                     "robot moves there smoothly over the soft-engage time")
+            self.resume_anyway.on_click(lambda _: self.session.send(cmd.Resume(confirm=True)))
 
     def _set_source(self, event) -> None:
         if self.source.value == NO_SOURCE:
@@ -111,6 +118,11 @@ class SourcePanel(Panel):
                                         f"**{status.get('base_mode', '?')}** (set by the policy)")
         snap = view.snapshot
         reason = f": {snap.safety_reason}" if snap.safety_reason else ""
-        put(self.safety, "content", f"Safety **{snap.safety}**{reason} · safe holds so far: "
-                                    f"{status.get('holds', 0)}")
+        engage = status.get("engage") or {}
+        progress = engage.get("progress", 1.0)
+        engaging = (f" · engaging {100 * progress:.0f} %"
+                    if snap.safety == "running" and progress < 1.0 else "")
+        put(self.safety, "content", f"Safety **{snap.safety}**{reason}{engaging} · safe holds "
+                                    f"so far: {status.get('holds', 0)}")
         put(self.resume, "disabled", snap.safety not in ("hold", "damped"))
+        put(self.resume_anyway, "disabled", snap.safety not in ("hold", "damped"))

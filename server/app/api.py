@@ -98,6 +98,11 @@ class MotionRequest(_Request):
     motion: str = Field(max_length=MAX_MOTION_CHARS)
 
 
+class ResumeRequest(_Request):
+    confirm: bool = Field(False, description="engage even when the operator's mapped hands are "
+                          "far from the robot's (the loop's engage_gate_m)")
+
+
 class RecordingRequest(_Request):
     task: str = Field("", max_length=MAX_TASK_CHARS, description="what the episode shows")
 
@@ -299,8 +304,8 @@ def create_app(loop, token: str | None = None, command_timeout_s: float = 5.0,
         return run(cmd.SetMotion(body.motion))
 
     @app.post("/api/resume")
-    def resume() -> dict:
-        return run(cmd.Resume())
+    def resume(body: ResumeRequest | None = None) -> dict:
+        return run(cmd.Resume(confirm=body.confirm if body else False))
 
     for action in ("start", "stop", "discard"):
         def recording(body: RecordingRequest | None = None, _action: str = action) -> dict:

@@ -27,6 +27,7 @@ from controller.theory import delay_exact, zoh_delay
 from server.app.state_out import StatePublisher
 from server.io.ingest import FrameStore, ZenohIngest, load_body_maps
 from server.io.zenoh_config import ZenohCfg
+from server.loop.status import calibration_summary
 from server.loop.teleop_loop import LoopCfg, TeleopLoop
 from server.operators.source_registry import make_stream
 from server.operators.streams import ZenohPublisherThread
@@ -233,6 +234,10 @@ def build_report(loop: TeleopLoop, cfg: HeadlessCfg, wall_s: float, store: Frame
         "motion_frequency_hz": motion.frequency_hz,
         "calibrated": loop.calibration is not None,
         "calibration_error": loop.calibration_error or None,
+        # When and from what it calibrated (frames of which source over which span, or a file),
+        # with the measured dimensions and scales.
+        "calibration": (None if loop.calibration is None else {
+            **loop.calibration_origin, **calibration_summary(loop.calibration)}),
         "safety_holds": loop.safety.holds,
         "pelvis_height_min_m": loop.pelvis_height_min_m,
         "max_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,

@@ -48,6 +48,21 @@ def _add_bench(commands: argparse._SubParsersAction) -> None:
     add_bench_recording(benches)
     add_bench_impedance(benches)
 
+    eng = benches.add_parser("engage", help="peak joint speed and torque when control engages, "
+                             "with and without soft engage")
+    eng.add_argument("--json", default="-", metavar="FILE", help="output file, '-' for stdout")
+    eng.add_argument("--engage", type=float, nargs="+", default=[0.0, 2.0], metavar="S",
+                     help="engage times to compare [s] (0: engage in one tick)")
+
+    def run_engage(args: argparse.Namespace) -> int:
+        from server.bench.engage_bench import run_engage_benchmark
+        from server.io.json_out import write_json
+
+        write_json(run_engage_benchmark(tuple(args.engage)), args.json)
+        return 0
+
+    eng.set_defaults(run=run_engage)
+
     pol = benches.add_parser("policy", help="inference latency: the paper's MLP (ONNX and "
                              "TorchScript, 1 and default threads) and the holosoma nets")
     pol.add_argument("--json", default="-", metavar="FILE", help="output file, '-' for stdout")

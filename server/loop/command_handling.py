@@ -14,8 +14,15 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 
 from controller.calibration import MappingCalibration, calibrate
+from controller.engage import hand_gap
 from controller.errors import CalibrationError
 from controller.mapping import CartesianMapping
+from controller.pose_check import (
+    STILL_WINDOW_S,
+    check_calibration_pose,
+    check_stillness,
+    mean_sample,
+)
 from server.errors import CommandRejected, ServerError
 from server.loop import commands as cmd
 from server.loop.calibration_store import CalibrationStore
@@ -218,6 +225,7 @@ class LoopCommands:
             self.source = source_id
             self._last_seq = None
             self._first_capture_ns = None
+            self._engage_pending = True  # another operator: engage softly onto their pose
             return {"source": self.source}
 
         return cmd.Deferred(prepare=prepare, install=install)
@@ -236,17 +244,51 @@ class LoopCommands:
                             install=install)
 
     def _calibration_from_stream(self) -> MappingCalibration:
-        """A calibration from the active source's newest frame; refuses a missing or stale
-        stream, or an operator not in the pose (CalibrationError)."""
+        """A calibration from the active source's last half second of frames; refuses a missing
+        or stale stream (saying why its frames are rejected, if they are), or an operator not
+        still or not in the pose (CalibrationError)."""
         frame = self.store.latest(self.source)
+        health = self.store.health().get(self.source)
+        why = (f" (its frames are being rejected: {health.last_rejection})"
+               if health is not None and health.last_rejection else "")
         if frame is None:
-            raise CommandRejected(f"no frames from source {self.source!r}: is the streamer "
+            raise CommandRejected(f"no frames from source {self.source!r}{why}: is the streamer "
                                   "running and mapped to all six links?")
         age_s = (self.clock_ns() - frame.receive_ns) * 1e-9
         if age_s > self.cfg.safety.stale_after_s:
             raise CommandRejected(f"the newest frame from {self.source!r} is {age_s:.1f} s "
-                                  "old: calibrate on a live stream")
-        return calibrate(frame.positions, frame.quats, self.robot_pose)
+                                  f"old{why}: calibrate on a live stream")
+        return self._calibration_from_window()
+
+    def calibration_check(self) -> dict:
+        """Whether calibrating now would be accepted: {"ready": bool, "problems": [sentence]},
+        the same checks as Calibrate on the same half second of frames (for a live read-out)."""
+        frame = self.store.latest(self.source)
+        if frame is None or (self.clock_ns() - frame.receive_ns
+                             > self.cfg.safety.stale_after_s * 1e9):
+            return {"ready": False, "problems": [f"no live frames from source {self.source!r}"]}
+        times, positions, quats = self.pose_window.arrays(STILL_WINDOW_S)
+        problems = check_stillness(times, positions)
+        if len(times):
+            problems += check_calibration_pose(*mean_sample(positions, quats))
+        return {"ready": not problems, "problems": problems}
+
+    def _calibration_from_window(self, window_s: float = STILL_WINDOW_S) -> MappingCalibration:
+        """A calibration on the mean pose of the last `window_s` [s] of the active source's
+        frames (0: the newest frame); refuses an operator who moved in it, or one not in the pose
+        (CalibrationError, every problem in words)."""
+        times, positions, quats = self.pose_window.arrays(window_s)
+        problems = check_stillness(times, positions, window_s)
+        mean_p, mean_q = mean_sample(positions, quats) if len(times) else (None, None)
+        if mean_p is not None:
+            problems += check_calibration_pose(mean_p, mean_q)
+        if problems:
+            raise CalibrationError(problems)
+        calibration = calibrate(mean_p, mean_q, self.robot_pose)
+        # What it was computed from, for the status and a headless run's report.
+        self._window_origin = {"source": self.source, "frames": int(len(times)),
+                               "span_s": float(times[-1] - times[0])}
+        return calibration
 
     def _apply(self, command: cmd.Command):
         handler = self.command_handlers.get(type(command))
@@ -268,11 +310,21 @@ class LoopCommands:
             self.source = command.source
             self._last_seq = None
             self._first_capture_ns = None
+            self._engage_pending = True  # another operator: engage softly onto their pose
             return {"source": self.source}
         if isinstance(command, cmd.Resume):
             frame = self.store.latest(self.source)
             fresh = frame is not None and (
                 self.clock_ns() - frame.receive_ns <= self.cfg.safety.stale_after_s * 1e9)
+            if fresh and self._mapping is not None and not command.confirm:
+                gap, hand = hand_gap(self._robot_state().link_positions,
+                                     self._mapping(frame.positions, frame.quats)[0])
+                if gap > self.cfg.engage_gate_m:
+                    raise CommandRejected(
+                        f"not resumed: the operator's {hand} maps {gap:.2f} m from the robot's "
+                        f"(more than {self.cfg.engage_gate_m:.2f} m); move towards the robot's "
+                        "pose, or confirm to engage anyway (the targets then travel there over "
+                        f"{self.cfg.engage_s:g} s)")
             self.safety.resume(fresh, self._mapping is not None)
             self.policy.reset(self._robot_state(), self.default_pose)
             return {"safety": self.safety.state}
@@ -297,10 +349,15 @@ class LoopCommands:
     def _set_calibration(self, calibration: MappingCalibration, name: str | None) -> None:
         self.calibration = calibration
         self.calibration_name = name
+        origin, self._window_origin = self._window_origin, None
+        self.calibration_origin = {
+            "at_s": self.sim.time, "name": name,
+            **(origin or {"source": None, "frames": 0, "span_s": 0.0})}
         self.calibration_error = ""
         self._mapping = CartesianMapping(calibration)
         self.calibrated_at_s = self.sim.time
         self.latency.clear()
+        self._engage_pending = True  # a new mapping: engage softly onto it
         # Teleoperation starts at the next tick that sees a fresh stream (SafetyMonitor.update).
 
     def load_calibration_file(self, path: str) -> None:

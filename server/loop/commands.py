@@ -70,7 +70,10 @@ class SetMotion(Command):
 
 @dataclass(frozen=True)
 class Resume(Command):
-    """Leave safe hold (the operator acknowledges the stream is back)."""
+    """Leave safe hold (the operator acknowledges the stream is back); `confirm` engages even
+    when the operator's mapped hands are far from the robot's (LoopCfg.engage_gate_m)."""
+
+    confirm: bool = False
 
 
 @dataclass(frozen=True)

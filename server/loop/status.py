@@ -60,6 +60,8 @@ class LoopStatus:
             "sources": self.known_sources(), "realtime": self.cfg.realtime,
             "calibrated": self._mapping is not None, "calibration_name": self.calibration_name,
             "calibration_error": self.calibration_error,
+            "calibration_check": self.calibration_check(),
+            "calibration_origin": self.calibration_origin,
             "calibration": (calibration_summary(self.calibration)
                             if self.calibration is not None else None),
             "tuning": self.tuning.as_dict(), "ticks": self.ticks,
@@ -67,6 +69,8 @@ class LoopStatus:
             "timestep": self.cfg.timestep, "policy_hz": self.cfg.policy_hz,
             "latency": dict(self._latest_estimates), "tracking": self.tracking_means(True),
             "holds": self.safety.holds,
+            "engage": {"progress": self.engage_progress, "duration_s": self.cfg.engage_s,
+                       "gate_m": self.cfg.engage_gate_m},
             "policy_errors": self.policy_errors, "listener_errors": self.listener_errors,
             "last_policy_error": self.last_policy_error,
             "last_listener_error": self.last_listener_error,

@@ -25,10 +25,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from controller.calibration import MappingCalibration, RobotCalibrationPose, calibrate
+from controller.calibration import MappingCalibration, RobotCalibrationPose
+from controller.engage import EngageBlend
 from controller.errors import CalibrationError
 from controller.mapping import CartesianMapping
 from controller.pd import pd_torque, target_velocity
+from controller.pose_check import STILL_WINDOW_S
 from controller.quaternion import quat_from_yaw, quat_mul, quat_to_matrix, yaw_of
 from controller.tracking import link_errors
 from policies.base import Policy, PolicyInput, RobotState
@@ -39,6 +41,7 @@ from server.loop.calibration_store import CalibrationStore
 from server.loop.command_handling import LoopCommands
 from server.loop.latency import LatencyTracker
 from server.loop.policy_building import make_policy, policy_base_mode
+from server.loop.pose_window import PoseWindow
 from server.loop.safety import SafetyCfg, SafetyMonitor
 from server.loop.snapshot import Snapshot
 from server.loop.status import LoopStatus
@@ -76,12 +79,19 @@ class LoopCfg:
             does).
         realtime: Pace on the wall clock; False is lock-step.
         auto_calibrate_after_s: Calibrate this long after the source's first frame [s] (the
-            operator starts in the calibration pose); None waits for a Calibrate command.
+            operator starts in the calibration pose), on the mean of the last 0.5 s of frames
+            (or of all of them when sooner) if the operator held still and in the pose in it;
+            else try again as long after; None waits for a Calibrate command.
         gains_file: Effective inertias M_eff per joint (`extremcontrol calibrate-impedance`);
             the shipped ω_n = 10 calibration if None. kp = M_eff ω_n², kd = 2 ζ M_eff ω_n at
             any ω_n (M_eff does not depend on ω_n on this model: docs/dynamics.md).
         max_catchup_s: A real-time stall longer than this re-anchors the clock [s].
         latency_window_s: Window of the rolling latency estimates [s].
+        engage_s: Soft engage (controller/engage.py): after calibration, Resume or a source
+            switch, the link targets travel from the robot's pose to the operator's mapped pose
+            over this long [s], the velocity feedforward faded in with them; 0 engages at once.
+        engage_gate_m: Resume is refused while either mapped hand is further than this from the
+            robot's [m], unless the operator confirms (`Resume(confirm=True)`).
         safety: Stale-stream handling.
     """
 
@@ -101,6 +111,8 @@ class LoopCfg:
     gains_file: str | None = None
     max_catchup_s: float = 0.25
     latency_window_s: float = 10.0
+    engage_s: float = 2.0
+    engage_gate_m: float = 0.35
     safety: SafetyCfg = field(default_factory=SafetyCfg)
 
     @property
@@ -173,6 +185,8 @@ class TeleopLoop(LoopCommands, LoopStatus):
         self.safety = SafetyMonitor(cfg.safety)
         self.calibration: MappingCalibration | None = None
         self.calibration_name: str | None = None
+        self.calibration_origin: dict | None = None  # when and from what it calibrated
+        self._window_origin: dict | None = None
         self.calibration_error = ""
         self._mapping: CartesianMapping | None = None
         self._inertia = inertia
@@ -180,6 +194,10 @@ class TeleopLoop(LoopCommands, LoopStatus):
         self.calibrated_at_s: float | None = None
         self.pelvis_height_min_m = float("inf")
         self.deadline_misses = 0
+        self._engage: EngageBlend | None = None
+        self._engage_pending = True
+        self._engaged_state = "waiting"
+        self.engage_progress = 1.0  # s of the soft engage (1: engaged)
         self.stalls = 0
         self.run_wall_s = 0.0
         self.run_sim_s = 0.0
@@ -263,6 +281,7 @@ class TeleopLoop(LoopCommands, LoopStatus):
         self._tracking_count = 0
         self._recent_errors: list[np.ndarray] = []
         self._last_seq: tuple[str, int] | None = None
+        self.pose_window = PoseWindow()
         self._first_capture_ns: int | None = None
         self._latest_estimates: dict[str, float | None] = {"e2e_ms": None,
                                                             "control_delay_ms": None}
@@ -352,9 +371,14 @@ class TeleopLoop(LoopCommands, LoopStatus):
             now_ns - frame.receive_ns <= self.cfg.safety.stale_after_s * 1e9)
         if frame is not None and self._first_capture_ns is None:
             self._first_capture_ns = frame.capture_ns
+        new_frame = frame is not None and (frame.source, frame.seq) != self._last_seq
+        if new_frame:
+            self.pose_window.add(frame)
         self._maybe_auto_calibrate(frame)
         state = self.safety.update(t, fresh, self._mapping is not None)
-        new_frame = frame is not None and (frame.source, frame.seq) != self._last_seq
+        if state != "running" or self._engaged_state != "running":
+            self._engage_pending = True  # engages at the next tick that teleoperates
+        self._engaged_state = state
         if new_frame:
             self._last_seq = (frame.source, frame.seq)
             stage["ingest_wait"] = (now_ns - frame.receive_ns) * 1e-6
@@ -370,10 +394,11 @@ class TeleopLoop(LoopCommands, LoopStatus):
         if teleoperating or balancing:
             start = time.perf_counter_ns()
             if teleoperating:
-                targets = self._mapping(frame.positions, frame.quats)
-                self._last_targets = targets
+                mapped = self._mapping(frame.positions, frame.quats)
                 if self.stream is None and new_frame:  # zenoh: the loop sees the newest only
-                    self.latency.add_operator(frame.receive_ns * 1e-9, targets[0])
+                    self.latency.add_operator(frame.receive_ns * 1e-9, mapped[0])
+                targets = self._soft_engage(t, robot, mapped)
+                self._last_targets = targets
             else:
                 policy_targets = self._standing_targets(robot, state)
             stage["mapping"] = self._timed("mapping", start)
@@ -442,6 +467,26 @@ class TeleopLoop(LoopCommands, LoopStatus):
             self._refresh_estimates()
         self._snapshot = self._make_snapshot(frame, targets, torque)
 
+    def _soft_engage(self, t: float, robot: RobotState, mapped):
+        """The link targets for this tick: the mapped ones, or on their way there from the
+        robot's pose while a soft engage lasts (sets the feedforward's scale with it)."""
+        if self._engage_pending:
+            self._engage_pending = False
+            self._engage = (EngageBlend(robot.link_positions.copy(), robot.link_quats.copy(),
+                                        start_s=t, duration_s=self.cfg.engage_s)
+                            if self.cfg.engage_s > 0 else None)
+        if self._engage is not None and self._engage.done(t):
+            # The robot trailed the blend, not the operator: latency estimates start afresh.
+            self._engage = None
+            self.latency.clear()
+        if self._engage is None:
+            self.engage_progress = 1.0
+            return mapped
+        positions, quats, s = self._engage.targets(
+            t, *mapped, orientations=self.policy.engage_orientations)
+        self.engage_progress = s
+        return positions, quats
+
     def _policy_failed(self, exc: Exception, robot: RobotState) -> None:
         """Count a policy that raised, keep the targets in force, and restart the policy from
         the robot's state (an IK that diverged starts again from where the robot is)."""
@@ -478,7 +523,9 @@ class TeleopLoop(LoopCommands, LoopStatus):
         if (frame.capture_ns - self._first_capture_ns) * 1e-9 < after:
             return
         try:
-            self._set_calibration(calibrate(frame.positions, frame.quats, self.robot_pose), None)
+            # Half a second of stillness, or as much as the operator was asked to wait.
+            self._set_calibration(self._calibration_from_window(min(after, STILL_WINDOW_S)),
+                                  None)
         except CalibrationError as exc:
             self.calibration_error = str(exc)
             self._first_capture_ns = frame.capture_ns  # try again `after` seconds later
@@ -541,7 +588,7 @@ class TeleopLoop(LoopCommands, LoopStatus):
         # The safe states damp harder and drop the feedforward: their targets do not move with
         # the operator.
         kd = self._kd * self._kd_scale
-        eta = self._eta if self.safety.state == "running" else 0.0
+        eta = self._eta * self.engage_progress if self.safety.state == "running" else 0.0
         bias = (self._gravity_mask * sim.gravity_torque() if self.cfg.gravity_compensation
                 else None)
         # (M - diag M_eff) @ (pd / M_eff): the coupling torque of the commanded accelerations.

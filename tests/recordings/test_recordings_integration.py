@@ -39,7 +39,9 @@ def recorded(tmp_path_factory):
     loop = _synthetic_loop()
     with Recorder(root) as recorder:
         attach(loop, recorder)
-        loop.run_lockstep(2.0)  # the loop calibrates 1 s after the first frame
+        # The loop calibrates 1 s after the first frame and engages softly over the next 2 s:
+        # the episode starts engaged, its targets the mapped ones.
+        loop.run_lockstep(3.2)
         started = loop.submit(cmd.Recording("start", task="reciprocate"))
         first_tick = loop.ticks + 1
         loop.run_lockstep(3.5)
@@ -86,7 +88,7 @@ def test_the_replay_maps_the_recorded_frames_exactly(recorded):
     reader = EpisodeReader(recorded["root"] / "episodes" / recorded["start"]["episode"])
     replay = EpisodeReplay(reader.folder)
     cfg = LoopCfg(realtime=False, source=replay.source, auto_calibrate_after_s=None,
-                  base_mode=reader.meta["base_mode"])
+                  base_mode=reader.meta["base_mode"], engage_s=0.0)  # recorded engaged
     loop = TeleopLoop(cfg, FrameStore(stale_after_s=cfg.safety.stale_after_s), stream=replay)
     loop._set_calibration(MappingCalibration.from_dict(replay.calibration), "recorded")
     replayed = []
