@@ -147,7 +147,10 @@ def test_calibration_interrupted_leaves_no_file(tmp_path):
     env = dict(os.environ, PYTHONPATH=os.getcwd())
     process = subprocess.Popen([sys.executable, "-m", "server.cli", "calibrate-impedance",
                                 "--out", str(out), "--plot", str(tmp_path / "c.png")],
-                               env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+                               env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                               # A shell's background job inherits SIGINT ignored, and Python
+                               # then installs no KeyboardInterrupt: give the child the default.
+                               preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     # Interrupt once the calibration runs (its progress bar is on stderr).
     seen, deadline = b"", time.monotonic() + 120
     while b"impedance calibration" not in seen and time.monotonic() < deadline:
