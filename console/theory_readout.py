@@ -47,11 +47,12 @@ def delay_rows(tuning: dict, omega: float = THEORY_OMEGA) -> list[DelayRow]:
 
 
 def bound_line(tuning: dict) -> str:
-    """"η ≤ 1 − ω_n Δt / 4 = 0.950 (ω_n 10 rad/s, Δt 20 ms)"."""
+    """"η ≤ 1 − ω_n Δt / (4ζ) = 0.950 (ω_n 10 rad/s, ζ 1, Δt 20 ms)"."""
     omega_n, period = float(tuning["omega_n"]), float(tuning["policy_period_s"])
-    bound = float(eta_upper_bound(omega_n, period))
-    return (f"η ≤ 1 − ω_n Δt / 4 = **{bound:.3f}** "
-            f"(ω_n {omega_n:g} rad/s, Δt {period * 1e3:g} ms)")
+    zeta = float(tuning.get("zeta", 1.0))
+    bound = float(eta_upper_bound(omega_n, period, zeta))
+    return (f"η ≤ 1 − ω_n Δt / (4ζ) = **{bound:.3f}** "
+            f"(ω_n {omega_n:g} rad/s, ζ {zeta:g}, Δt {period * 1e3:g} ms)")
 
 
 def fmt_ms(value: float | None, digits: int = 1) -> str:

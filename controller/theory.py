@@ -106,17 +106,20 @@ def delay_approx(omega_n, eta, zeta=1.0) -> np.ndarray:
     return 2.0 * zeta * (1.0 - np.asarray(eta, dtype=float)) / omega_n
 
 
-def eta_upper_bound(omega_n, policy_period_s) -> np.ndarray:
-    """Largest feedforward ratio without overshoot within a held period: ``1 - omega_n dt / 4``.
+def eta_upper_bound(omega_n, policy_period_s, zeta=1.0) -> np.ndarray:
+    """Largest feedforward ratio without overshoot within a held period:
+    ``1 - omega_n dt / (4 zeta)``.
 
     From the paper's Sec. III-C: under zero-order hold the target lags by ``qd_t dt / 2`` on
     average, adding ``kp qd_t dt / 2`` to the feedforward ``eta kd qd_t``; requiring the sum to
-    stay below ``kd qd_t`` with ``kp / kd = omega_n / 2`` (zeta = 1) gives the bound.
+    stay below ``kd qd_t`` with ``kp / kd = omega_n / (2 zeta)`` (kp = M omega_n², kd = 2 zeta M
+    omega_n) gives the bound; the paper states it at zeta = 1, ``1 - omega_n dt / 4``.
     """
     if not np.all(np.asarray(policy_period_s) > 0.0):
         raise ParameterError(f"policy_period_s must be positive, got {policy_period_s}")
-    _check(omega_n, 1.0)
-    return 1.0 - np.asarray(omega_n, dtype=float) * policy_period_s / 4.0
+    _check(omega_n, zeta)
+    zeta = np.asarray(zeta, dtype=float)
+    return 1.0 - np.asarray(omega_n, dtype=float) * policy_period_s / (4.0 * zeta)
 
 
 def _hold_factor(omega: np.ndarray, period_s) -> np.ndarray:

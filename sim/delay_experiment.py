@@ -242,7 +242,7 @@ def _group_rows(cfg, rollout, joint, sines, ramps, kp, kd) -> list[dict[str, obj
             theory, theory_ratio = exact, float(amplitude_ratio(cfg.omega, w, eta, z))
         excess = float(np.max(qd_ramp[b, steady, 0]) - cfg.ramp_velocity)
         ideal = float(np.max(single_joint_ramp(ramp)[steady]) - cfg.ramp_velocity)
-        bound = float(eta_upper_bound(w, period))
+        bound = float(eta_upper_bound(w, period, z))
         rows.append({
             "joint": cfg.joint, "omega_n": w, "zeta": z, "eta": eta, "mode": sine.mode,
             "inertia": cfg.inertia, "m_eff": float(kp[b, joint] / w**2),

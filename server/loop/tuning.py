@@ -4,7 +4,7 @@ Joints are in named groups (`arms`, `legs`, `waist`). η is set per group for th
 joints; the indirect drives (ankles, waist roll/pitch, through linkages) keep their own η, 0 by
 default as in the paper, unless set explicitly. ω_n sets kp = M ω_n², kd = 2 ζ M ω_n through each
 joint's effective inertia M, except on joints whose gains a loaded policy carries. Every change is
-checked against the discrete-time bound η ≤ 1 − ω_n Δt / 4 (Δt the policy period); a change that
+checked against the discrete-time bound η ≤ 1 − ω_n Δt / (4ζ) (Δt the policy period); a change that
 would break it is refused and nothing changes.
 """
 
@@ -48,7 +48,7 @@ class Tuning:
     @property
     def eta_bound(self) -> float:
         """The largest η the bound admits at this ω_n and policy period."""
-        return float(eta_upper_bound(self.omega_n, self.policy_period_s))
+        return float(eta_upper_bound(self.omega_n, self.policy_period_s, self.zeta))
 
     def as_dict(self) -> dict[str, object]:
         return {"omega_n": self.omega_n, "zeta": self.zeta, "eta": self.eta_by_group,
@@ -71,9 +71,9 @@ def validate(tuning: Tuning) -> None:
             raise CommandRejected(f"eta ({group}) must be within [0, {bound:.3f}], got {value}")
         if value > bound + 1e-12:
             raise CommandRejected(
-                f"eta ({group}) = {value:g} exceeds the bound 1 - omega_n*dt/4 = {bound:.3f} "
-                f"(omega_n {tuning.omega_n:g} rad/s, policy period {tuning.policy_period_s:g} s):"
-                f" lower eta or omega_n")
+                f"η ({group}) = {value:g} exceeds the bound 1 − ω_n Δt / (4ζ) = {bound:.3f} "
+                f"(ω_n {tuning.omega_n:g} rad/s, ζ {tuning.zeta:g}, Δt "
+                f"{1e3 * tuning.policy_period_s:g} ms): lower η or ω_n, or raise ζ")
 
 
 def updated(tuning: Tuning, *, omega_n: float | None = None, zeta: float | None = None,

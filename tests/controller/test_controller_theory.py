@@ -71,6 +71,19 @@ def test_paper_numbers():
     assert np.isclose(eta_upper_bound(10.0, 0.005), 0.9875)
 
 
+@pytest.mark.parametrize("zeta", [0.3, 0.5, 1.0, 2.0, 3.0])
+def test_the_eta_bound_is_where_the_held_torques_reach_kd_qd(zeta):
+    # The paper's Sec. III-C condition, evaluated with the gains themselves rather than the
+    # closed form: kp qd dt / 2 + eta kd qd <= kd qd with kp = M w², kd = 2 zeta M w.
+    m, omega_n, dt, qd = 0.7, 10.0, 0.02, 1.0
+    kp, kd = m * omega_n**2, 2 * zeta * m * omega_n
+    bound = float(eta_upper_bound(omega_n, dt, zeta))
+    assert np.isclose(kp * qd * dt / 2 + bound * kd * qd, kd * qd)
+    assert kp * qd * dt / 2 + (bound + 1e-3) * kd * qd > kd * qd
+    if zeta == 0.5:
+        assert np.isclose(bound, 0.90)  # the case: 0.95 was allowed before
+
+
 def test_unit_dc_gain_and_magnitudes():
     for eta in (0.0, 0.5, 1.0):
         assert np.isclose(closed_loop_response(0.0, 10.0, eta), 1.0)

@@ -19,6 +19,15 @@ def test_bound_is_one_minus_omega_n_dt_over_four():
     assert tuning.eta_bound == pytest.approx(1 - 10.0 * 0.02 / 4)  # 0.95, as in the paper
 
 
+def test_the_bound_follows_zeta():
+    # 1 − ω_n Δt / (4ζ): at ζ = 0.5 the bound is 0.90, so η = 0.92 is refused there, not at ζ = 1.
+    assert Tuning(omega_n=10.0, zeta=0.5, policy_period_s=0.02).eta_bound == pytest.approx(0.90)
+    tuning = updated(Tuning(), eta=0.92)
+    with pytest.raises(CommandRejected, match=r"exceeds the bound 1 − ω_n Δt / \(4ζ\) = 0\.900"):
+        updated(tuning, zeta=0.5)
+    assert updated(tuning, zeta=0.5, eta=0.9).zeta == 0.5
+
+
 def test_eta_above_the_bound_is_refused_and_nothing_changes():
     tuning = Tuning()
     with pytest.raises(CommandRejected, match="exceeds the bound"):
