@@ -38,9 +38,12 @@ def machine_info() -> dict[str, object]:
             "numpy": np.__version__, "mujoco": mujoco.__version__, "platform": sys.platform}
 
 
-def _percentiles(samples_ns: list[int]) -> tuple[float, float, float]:
+def _statistics(prefix: str, samples_ns: list[int]) -> dict[str, float]:
+    """Mean, median, p90, p95 (the paper's table reports mean, p90, p95), p99 and max [µs]."""
     us = np.asarray(samples_ns, dtype=float) / 1e3
-    return float(np.median(us)), float(np.percentile(us, 99)), float(us.max())
+    return {f"{prefix}_us_mean": float(us.mean()), f"{prefix}_us_median": float(np.median(us)),
+            **{f"{prefix}_us_p{q}": float(np.percentile(us, q)) for q in (90, 95, 99)},
+            f"{prefix}_us_max": float(us.max())}
 
 
 def run_mapping_benchmark(frames: int = 2000, motion: str = "reach",
@@ -76,21 +79,16 @@ def run_mapping_benchmark(frames: int = 2000, motion: str = "reach",
     mapping(*batch)
     batch_us_per_frame = (time.perf_counter_ns() - start) / 1e3 / frames
 
-    map_med, map_p99, map_max = _percentiles(mapping_ns)
-    ik_med, ik_p99, ik_max = _percentiles(ik_ns)
+    mapping_stats, ik_stats = _statistics("mapping", mapping_ns), _statistics("ik", ik_ns)
     return {
         "benchmark": "mapping",
         "frames": frames,
         "motion": motion,
-        "mapping_us_median": map_med,
-        "mapping_us_p99": map_p99,
-        "mapping_us_max": map_max,
+        **mapping_stats,
         "mapping_batch_us_per_frame": batch_us_per_frame,
-        "ik_us_median": ik_med,
-        "ik_us_p99": ik_p99,
-        "ik_us_max": ik_max,
+        **ik_stats,
         "ik_iterations": 3,
         "ik_solver": "mink + daqp, 6 frame tasks, joint limits, warm-started",
-        "speedup": ik_med / map_med,
+        "speedup": ik_stats["ik_us_median"] / mapping_stats["mapping_us_median"],
         "machine": machine_info(),
     }

@@ -24,9 +24,13 @@ def test_mapping_benchmark_writes_the_promised_json(tmp_path):
     path = tmp_path / "bench.json"
     assert main(["bench", "mapping", "--frames", "40", "--json", str(path)]) == 0
     result = json.loads(path.read_text())
-    for key in ("mapping_us_median", "mapping_us_p99", "ik_us_median", "ik_us_p99", "speedup",
-                "frames"):
+    for key in ("mapping_us_mean", "mapping_us_median", "mapping_us_p90", "mapping_us_p95",
+                "mapping_us_p99", "ik_us_mean", "ik_us_median", "ik_us_p90", "ik_us_p95",
+                "ik_us_p99", "speedup", "frames"):
         assert np.isfinite(result[key]), key
+    for method in ("mapping", "ik"):  # percentiles in order
+        values = [result[f"{method}_us_{q}"] for q in ("median", "p90", "p95", "p99", "max")]
+        assert values == sorted(values)
     assert result["frames"] == 40
     assert result["speedup"] == result["ik_us_median"] / result["mapping_us_median"]
 
