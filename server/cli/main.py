@@ -14,6 +14,7 @@ from server.cli.dynamics_commands import (
     add_experiment,
 )
 from server.cli.generate import UsageError, given
+from server.cli.router_command import add_router
 from server.cli.recording_commands import (
     add_bench_recording,
     add_episodes,
@@ -176,7 +177,7 @@ def _add_generated(commands: argparse._SubParsersAction) -> None:
 
 _COMMANDS: tuple[Callable[[argparse._SubParsersAction], None], ...] = (
     _add_generated, add_calibrate_impedance, add_experiment, add_export, add_episodes,
-    add_replay_compare, _add_bench)
+    add_replay_compare, add_router, _add_bench)
 
 
 def build_parser() -> argparse.ArgumentParser:
