@@ -1,11 +1,16 @@
 """End to end through a bridge: NatNet simulator → `extremcontrol bridge optitrack` → headless
 server, each bridge and server a process of its own, on loopback. Prints one JSON line.
 
-    MENAGERIE_ROOT=../shared/menagerie .venv/bin/python docs/scripts/natnet_e2e.py [SECONDS]
+    MENAGERIE_ROOT=../shared/menagerie .venv/bin/python docs/scripts/natnet_e2e.py \
+        [SECONDS] [steamvr]
 
 The operator is the synthetic one (reach), rendered in Motive's axes (Y up, Z forward, X left:
 Motive (x, y, z) = ours (y, z, x)) as six rigid bodies with Motive's default names; every 600th
 frame is dropped and LHand is occluded for 6 frames (50 ms) every 5 s.
+With `steamvr` the same operator goes as the paper's SteamVR streamer's UDP text datagrams (HMD,
+controllers, waist and foot trackers; SteamVR (x, y, z) = ours (−y, z, −x)) through
+`extremcontrol bridge steamvr-udp`, the left controller sent as not tracked (the streamer's
+0,0,0,0,0,0,1) for 6 frames every 5 s.
 `docs/scripts/clip_through_bridge.py` streams real human motion capture the same way.
 """
 
@@ -100,12 +105,82 @@ def run_through_bridge(link_poses: Callable[[float], tuple], seconds: float, *,
     }
 
 
-def main(seconds: float = 60.0) -> None:
+STEAMVR_LABELS = (("HMD", 6), ("LEFTHAND", 2), ("RIGHTHAND", 3), ("WAIST", 0), ("LEFTFOOT", 4),
+                  ("RIGHTFOOT", 5))  # the streamer's labels, index into BODY_NAMES
+
+
+def steamvr_packet(frame_id: int, positions, quats, untracked: tuple[str, ...] = ()) -> bytes:
+    """One datagram as the paper's streamer formats it, from tracker poses in our frame."""
+    fields = ["FRAME", str(frame_id)]
+    for label, i in STEAMVR_LABELS:
+        x, y, z = positions[i]
+        qx, qy, qz, qw = quat_to_xyzw(quats[i])
+        pose = ((0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0) if label in untracked
+                else (-y, z, -x, -qy, qz, -qx, qw))
+        fields += [label, *(f"{v:.6f}" for v in pose)]
+        if label in ("LEFTHAND", "RIGHTHAND"):
+            fields += [label.replace("HAND", "BUTTON"), "0"]
+    return ",".join(fields).encode()
+
+
+def run_through_steamvr_bridge(operator, seconds: float) -> dict:
+    """As `run_through_bridge`, through `bridge steamvr-udp`."""
+    import socket
+
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe_port:
+        probe_port.bind(("127.0.0.1", 0))
+        udp_port = probe_port.getsockname()[1]
+    endpoint = free_tcp_endpoint()
+    report = Path(tempfile.mkdtemp()) / "report.json"
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    cli = [sys.executable, "-m", "server.cli"]
+    server = subprocess.Popen(cli + ["serve", "--headless", "--source", "vr", "--duration",
+                                     str(seconds), "--listen", endpoint, "--report",
+                                     str(report)],
+                              cwd=ROOT, env=env, stdout=subprocess.DEVNULL,
+                              stderr=subprocess.DEVNULL)
+    bridge = subprocess.Popen(cli + ["bridge", "steamvr-udp", "--udp", f"127.0.0.1:{udp_port}",
+                                     "--connect", endpoint, "--source", "vr", "--quiet"],
+                              cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                              text=True)
+    deadline = time.monotonic() + 120
+    probe_session = ZenohCfg.publisher(endpoint).open()
+    probe = probe_session.declare_publisher(input_key("probe"))
+    while not probe.matching_status.matching and time.monotonic() < deadline:
+        time.sleep(0.1)
+    probe_session.close()
+    time.sleep(2.0)
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sender:
+        start = time.monotonic()
+        for n in range(round((seconds + 8.0) * 120)):
+            delay = start + n / 120.0 - time.monotonic()
+            if delay > 0:
+                time.sleep(delay)
+            if n % 600 == 599:
+                continue
+            untracked = ("LEFTHAND",) if 0 < n and n % 600 < 6 else ()
+            sender.sendto(steamvr_packet(n + 1, *operator.tracker_poses(n / 120.0), untracked),
+                          ("127.0.0.1", udp_port))
+    server.wait(timeout=120)
+    bridge.send_signal(signal.SIGTERM)
+    out, _ = bridge.communicate(timeout=30)
+    data = json.loads(report.read_text())
+    by_link = data["tracking_by_link"] or {}
+    return {"seconds": seconds, "bridge": json.loads(out.strip().splitlines()[-1]),
+            "calibrated": data["calibrated"], "safety_holds": data["safety_holds"],
+            "rejected_by_cause": {c: n for c, n in data["rejected"].items() if n},
+            "E_l_pos_m": {k: v["E_l_pos"] for k, v in by_link.items()}}
+
+
+def main(seconds: float = 60.0, kind: str = "optitrack") -> None:
     from server.operators.synthetic_operator import MotionCfg, SyntheticOperator
 
     operator = SyntheticOperator(motion=MotionCfg(motion="reach"))
-    print(json.dumps(run_through_bridge(operator.link_poses, seconds), default=float))
+    result = (run_through_steamvr_bridge(operator, seconds) if kind == "steamvr"
+              else run_through_bridge(operator.link_poses, seconds))
+    print(json.dumps(result, default=float))
 
 
 if __name__ == "__main__":
-    main(float(sys.argv[1]) if len(sys.argv) > 1 else 60.0)
+    main(float(sys.argv[1]) if len(sys.argv) > 1 else 60.0,
+         sys.argv[2] if len(sys.argv) > 2 else "optitrack")

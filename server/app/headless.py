@@ -30,7 +30,7 @@ from server.io.zenoh_config import ZenohCfg
 from server.loop.status import calibration_summary
 from server.loop.teleop_loop import LoopCfg, TeleopLoop
 from server.operators.source_registry import make_stream
-from server.operators.streams import ZenohPublisherThread
+from server.operators.streams import SyntheticStream, ZenohPublisherThread
 from server.operators.synthetic_operator import HumanBody, MotionCfg
 
 
@@ -109,7 +109,8 @@ def run_headless(cfg: HeadlessCfg, progress: bool = True) -> dict:
     else:
         loop, state_messages = _run_realtime(cfg, store, stream, progress)
     wall = time.monotonic() - wall_start
-    return {**build_report(loop, cfg, wall, store), "state_messages": state_messages}
+    synthetic = isinstance(stream, SyntheticStream)
+    return {**build_report(loop, cfg, wall, store, synthetic), "state_messages": state_messages}
 
 
 def _run_realtime(cfg: HeadlessCfg, store: FrameStore, stream, progress: bool
@@ -182,31 +183,53 @@ def _estimate(fn, window_s: float) -> float | None:
         return None
 
 
-def build_report(loop: TeleopLoop, cfg: HeadlessCfg, wall_s: float, store: FrameStore) -> dict:
-    """The report JSON of a finished run."""
+def build_report(loop: TeleopLoop, cfg: HeadlessCfg, wall_s: float, store: FrameStore,
+                 synthetic: bool | None = None) -> dict:
+    """The report JSON of a finished run (every field: docs/report.md).
+
+    Args:
+        synthetic: Whether the source was the in-process synthetic operator, whose motion and
+            its theory the report then carries; None infers it from the source's id.
+    """
     calibrated_at = loop.calibrated_at_s
     window = None
     if calibrated_at is not None:
         window = max(loop.sim.time - calibrated_at - cfg.settle_s, 1.0)
     tuning = loop.tuning
-    motion = cfg.operator.motion
-    omega = 2 * np.pi * motion.frequency_hz
-    eta_arms = tuning.eta_by_group["arms"]
-    period = cfg.loop.policy_period_s
-    hold = float(zoh_delay(omega, tuning.omega_n, eta_arms, period, tuning.zeta))
-    exact = float(delay_exact(omega, tuning.omega_n, eta_arms, tuning.zeta))
-    half_stream = 0.5 / cfg.operator.rate_hz
+    if synthetic is None:
+        synthetic = loop.source == "synthetic"
+    operator: dict = {"kind": "synthetic" if synthetic else "stream"}
+    if synthetic:
+        motion = cfg.operator.motion
+        omega = 2 * np.pi * motion.frequency_hz
+        eta_arms = tuning.eta_by_group["arms"]
+        period = cfg.loop.policy_period_s
+        hold = float(zoh_delay(omega, tuning.omega_n, eta_arms, period, tuning.zeta))
+        exact = float(delay_exact(omega, tuning.omega_n, eta_arms, tuning.zeta))
+        half_stream = 0.5 / cfg.operator.rate_hz
+        operator.update({
+            "motion": motion.motion, "motion_frequency_hz": motion.frequency_hz,
+            "theory_ms": {
+                "control_delay_exact_H": 1e3 * exact,
+                "control_delay_with_hold": 1e3 * hold,
+                "e2e": 1e3 * (hold + half_stream),
+                "note": "exact -phi/omega of H(s) at the motion's frequency; plus the "
+                        "policy-rate hold with a backward-difference feedforward velocity "
+                        "(zoh_delay); plus half the stream period (the mean age of the newest "
+                        "sample at a tick)",
+            }})
+    health = store.health().get(loop.source)
+    frames = {"source": loop.source, "accepted": 0 if health is None else health.frames,
+              "rejected": {} if health is None else dict(health.rejected),
+              "restarts": 0 if health is None else health.restarts,
+              "rate_hz": None if health is None else health.rate_hz}
     return {
         "e2e_latency_ms": _estimate(loop.latency.end_to_end_s, window),
         "control_delay_ms": _estimate(loop.latency.control_delay_s, window),
-        "theory_ms": {
-            "control_delay_exact_H": 1e3 * exact,
-            "control_delay_with_hold": 1e3 * hold,
-            "e2e": 1e3 * (hold + half_stream),
-            "note": "exact -phi/omega of H(s) at the motion's frequency; plus the policy-rate "
-                    "hold with a backward-difference feedforward velocity (zoh_delay); plus half "
-                    "the stream period (the mean age of the newest sample at a tick)",
-        },
+        # The synthetic operator's motion and its theory sit at the top level, as before.
+        **{k: v for k, v in operator.items() if k != "kind"},
+        "operator": operator["kind"],
+        "frames": frames,
         "tracking": loop.tracking_means(),
         "tracking_by_link": loop.tracking_by_link(),
         "stage_latency_ms": {k: {s: v[s] for s in ("p50", "p99", "max")}
@@ -230,8 +253,6 @@ def build_report(loop: TeleopLoop, cfg: HeadlessCfg, wall_s: float, store: Frame
         "omega_n": tuning.omega_n,
         "policy_hz": cfg.loop.policy_hz,
         "timestep": cfg.loop.timestep,
-        "motion": motion.motion,
-        "motion_frequency_hz": motion.frequency_hz,
         "calibrated": loop.calibration is not None,
         "calibration_error": loop.calibration_error or None,
         # When and from what it calibrated (frames of which source over which span, or a file),

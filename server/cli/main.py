@@ -14,13 +14,13 @@ from server.cli.dynamics_commands import (
     add_experiment,
 )
 from server.cli.generate import UsageError, given
-from server.cli.router_command import add_router
 from server.cli.recording_commands import (
     add_bench_recording,
     add_episodes,
     add_export,
     add_replay_compare,
 )
+from server.cli.router_command import add_router
 from server.errors import ServerError
 from sim.errors import SimError
 

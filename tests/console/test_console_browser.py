@@ -93,6 +93,8 @@ def test_operator_calibrates_tunes_and_is_refused_out_of_range(served, tmp_path)
         hide_canvases(page)
         expect(page.get_by_text("(you)")).to_be_visible()  # the first browser holds control
 
+        # The live pose check says the operator (holding the pose) is ready, before any click.
+        expect(page.get_by_text("ready to calibrate")).to_be_visible()
         # Calibrate: the countdown, then the loop's answer with the measured anthropometrics.
         field(page, "Operator").fill("alice")
         page.get_by_role("button", name="Calibrate").click()

@@ -103,6 +103,19 @@ def check_load_and_values(ds, ref, plan) -> dict:
             require(np.array_equal(got, value.astype(np.float32)), "timestamps differ")
             continue
         require(got.shape == value.shape, f"{key}: {got.shape} loaded, {value.shape} recorded")
+        if key == "observation.environment_state":
+            # The 36 velocities are derived by two implementations (the export's and this
+            # check's, written apart on purpose) whose float64 rounding differs; a near-identity
+            # relative rotation can then round to a neighbouring float32. Equal to 1e-5 m/s or
+            # rad/s is equal; the 42 pose values, copied, must match exactly.
+            pose, velocity = slice(0, 42), slice(42, None)
+            close = np.isclose(got[:, velocity], value[:, velocity], rtol=1e-6, atol=1e-5)
+            bad = np.flatnonzero(~((got[:, pose] == value[:, pose]).all(axis=1)
+                                   & close.all(axis=1)))
+            require(len(bad) == 0, f"{key}: {len(bad)} frames differ from the episode reader "
+                                   f"(first {bad[:3].tolist()}, largest velocity difference "
+                                   f"{np.abs(got[:, velocity] - value[:, velocity]).max():.3g})")
+            continue
         bad = np.flatnonzero(~(got == value).all(axis=1))
         require(len(bad) == 0, f"{key}: {len(bad)} frames differ from the episode reader "
                                f"(first {bad[:3].tolist()})")
