@@ -46,6 +46,19 @@ def stage_table(summary: Mapping[str, Mapping[str, float]], window_label: str) -
     return "\n".join(lines)
 
 
+def _estimate_text(latency: Mapping, key: str, name: str) -> str:
+    """"**45.6 ms** (confidence 0.99, last 10 s)", or "no estimate: <why>"."""
+    detail = ((latency.get("estimates") or {}).get(name)) or {}
+    value = latency.get(key)
+    if value is None:
+        reason = detail.get("reason")
+        return f"no estimate: {reason}" if reason else "–"
+    confidence, window = detail.get("confidence"), detail.get("window_s")
+    if confidence is None or window is None:
+        return f"**{fmt_ms(value)}**"
+    return f"**{fmt_ms(value)}** (confidence {confidence:.2f}, last {window:.0f} s)"
+
+
 def latency_tracking_markdown(status: Mapping) -> str:
     """End-to-end latency and control delay next to the tracking errors they cost."""
     latency = status.get("latency") or {}
@@ -54,8 +67,8 @@ def latency_tracking_markdown(status: Mapping) -> str:
     rtf_text = f"{rtf:.3f}" if _finite(rtf) else "–"
     return "\n".join([
         "| | |", "|---|---|",
-        f"| end-to-end latency | **{fmt_ms(latency.get('e2e_ms'))}** |",
-        f"| control delay | **{fmt_ms(latency.get('control_delay_ms'))}** |",
+        f"| end-to-end latency | {_estimate_text(latency, 'e2e_ms', 'end_to_end')} |",
+        f"| control delay | {_estimate_text(latency, 'control_delay_ms', 'control_delay')} |",
         f"| E_pos (global) | {fmt_mm(tracking.get('E_pos'))} |",
         f"| E_l_pos (pelvis frame) | {fmt_mm(tracking.get('E_l_pos'))} |",
         f"| E_l_rot (pelvis frame) | {fmt_rad(tracking.get('E_l_rot'))} |",

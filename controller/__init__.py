@@ -6,7 +6,13 @@ numpy only; no I/O. Quaternions are (w, x, y, z); SI units; world frame Z up, X 
 """
 
 from controller.calibration import CALIBRATION_VERSION, MappingCalibration, calibrate
-from controller.delay import estimate_delay, sine_phase_delay, whole_periods
+from controller.delay import (
+    DelayEstimate,
+    estimate_delay,
+    estimate_delay_with_confidence,
+    sine_phase_delay,
+    whole_periods,
+)
 from controller.errors import (
     CalibrationError,
     ControllerError,
@@ -139,6 +145,8 @@ __all__ = [
     "hold_delay",
     # delay estimation and tracking
     "estimate_delay",
+    "estimate_delay_with_confidence",
+    "DelayEstimate",
     "sine_phase_delay",
     "whole_periods",
     "TrackingErrors",

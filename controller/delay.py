@@ -8,14 +8,24 @@ with the robot's (Sec. VI-D). :func:`estimate_delay` does that for arbitrary sig
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
 from controller.errors import DelayEstimationError
 
-__all__ = ["estimate_delay", "sine_phase_delay", "whole_periods"]
+__all__ = [
+    "DelayEstimate",
+    "estimate_delay",
+    "estimate_delay_with_confidence",
+    "sine_phase_delay",
+    "whole_periods",
+]
 
 MIN_SAMPLES = 16
+MIN_CONFIDENCE = 0.5  # below it an estimate is "no estimate"
+PEAK_MARGIN = 0.2  # correlation a peak must stand above its rival and the lag range's floor
+RIPPLE = 0.02  # a local maximum rising less than this above the valley beside it is ripple
 
 
 def _signals(reference, response, dt: float) -> tuple[np.ndarray, np.ndarray]:
@@ -39,6 +49,58 @@ def _signals(reference, response, dt: float) -> tuple[np.ndarray, np.ndarray]:
                 f"{name} signal is flat: a delay needs motion in both signals"
             )
     return x, y
+
+
+def _lagged_correlation(
+    x: np.ndarray, y: np.ndarray, lags: np.ndarray, detrend: bool = False
+) -> np.ndarray:
+    """Pearson correlation of ``x[n]`` and ``y[n + L]`` over their overlap, for each lag ``L``.
+
+    ``x`` and ``y`` are mean-removed, shape (N,); ``lags`` are integers with ``|L| <= N / 2``.
+    With ``detrend`` each overlap also loses its own least-squares line (a partial correlation
+    given time), so a drift does not bias the lag as a line fitted over the whole signal
+    would. Cross sums come from one FFT and the per-lag sums from cumulative sums, so the cost
+    is O(N log N). Lags without a defined correlation (a flat overlap) get ``-inf``.
+    """
+    n = x.size
+    reach = int(np.max(np.abs(lags)))
+    nfft = 1 << (n + reach - 1).bit_length()  # no circular wrap-around for lags up to reach
+    cross = np.fft.irfft(np.conj(np.fft.rfft(x, nfft)) * np.fft.rfft(y, nfft), nfft)
+    sxy = cross[np.mod(lags, nfft)]
+
+    def cumulative(v: np.ndarray) -> np.ndarray:
+        return np.concatenate([[0.0], np.cumsum(v)])
+
+    cx, cxx, cy, cyy = cumulative(x), cumulative(x * x), cumulative(y), cumulative(y * y)
+    x0, x1 = np.maximum(0, -lags), n - np.maximum(0, lags)  # overlap: x[x0:x1], y[y0:y1]
+    y0, y1 = np.maximum(0, lags), n + np.minimum(0, lags)
+    count = x1 - x0
+    sx, sy = cx[x1] - cx[x0], cy[y1] - cy[y0]
+    var_x = cxx[x1] - cxx[x0] - sx * sx / count
+    var_y = cyy[y1] - cyy[y0] - sy * sy / count
+    cov = sxy - sx * sy / count
+    if detrend:
+        # Sums against the overlap's own time index k = 0 .. count - 1, centred.
+        m = np.arange(n, dtype=float)
+        cxm, cym = cumulative(x * m), cumulative(y * m)
+        half = 0.5 * (count - 1)
+        sxt = cxm[x1] - cxm[x0] - (x0 + half) * sx
+        syt = cym[y1] - cym[y0] - (y0 + half) * sy
+        stt = count * (count * count - 1.0) / 12.0
+        cov = cov - sxt * syt / stt
+        var_x = var_x - sxt * sxt / stt
+        var_y = var_y - syt * syt / stt
+    with np.errstate(divide="ignore", invalid="ignore"):
+        r = cov / np.sqrt(var_x * var_y)
+    return np.where(np.isfinite(r), r, -np.inf)
+
+
+def _parabolic_shift(before: float, peak: float, after: float) -> float:
+    """Offset [samples] of a parabola's vertex through three equally spaced points, in (-1, 1)."""
+    curvature = before - 2.0 * peak + after
+    # A neighbour without a correlation (a flat overlap) leaves the integer peak as it is.
+    finite = np.isfinite(before) and np.isfinite(after)
+    return float(0.5 * (before - after) / curvature) if finite and curvature < 0.0 else 0.0
 
 
 def estimate_delay(reference, response, dt: float, max_lag_s: float | None = None) -> float:
@@ -72,27 +134,8 @@ def estimate_delay(reference, response, dt: float, max_lag_s: float | None = Non
             f"max_lag_s = {max_lag_s} s is {k} samples; it must be between 1 sample and half the "
             f"signal ({n // 2} samples = {n // 2 * dt:g} s)"
         )
-    x = x - x.mean()
-    y = y - y.mean()
-
-    nfft = 1 << (n + k - 1).bit_length()  # no circular wrap-around for lags up to k
-    cross = np.fft.irfft(np.conj(np.fft.rfft(x, nfft)) * np.fft.rfft(y, nfft), nfft)
     lags = np.arange(-k, k + 1)
-    sxy = np.concatenate([cross[nfft - k :], cross[: k + 1]])
-
-    def cumulative(v: np.ndarray) -> np.ndarray:
-        return np.concatenate([[0.0], np.cumsum(v)])
-
-    cx, cxx, cy, cyy = cumulative(x), cumulative(x * x), cumulative(y), cumulative(y * y)
-    x0, x1 = np.maximum(0, -lags), n - np.maximum(0, lags)  # overlap: x[x0:x1], y[y0:y1]
-    y0, y1 = np.maximum(0, lags), n + np.minimum(0, lags)
-    count = x1 - x0
-    sx, sy = cx[x1] - cx[x0], cy[y1] - cy[y0]
-    var_x = cxx[x1] - cxx[x0] - sx * sx / count
-    var_y = cyy[y1] - cyy[y0] - sy * sy / count
-    with np.errstate(divide="ignore", invalid="ignore"):
-        r = (sxy - sx * sy / count) / np.sqrt(var_x * var_y)
-    r = np.where(np.isfinite(r), r, -np.inf)
+    r = _lagged_correlation(x - x.mean(), y - y.mean(), lags)
 
     i = int(np.argmax(r))
     if r[i] <= 0.0:
@@ -105,12 +148,177 @@ def estimate_delay(reference, response, dt: float, max_lag_s: float | None = Non
             f"the correlation peaks at the edge of the lag window ({lags[i] * dt:+g} s): the "
             "delay may lie outside it; increase max_lag_s"
         )
-    before, peak, after = r[i - 1], r[i], r[i + 1]
-    curvature = before - 2.0 * peak + after
-    # A neighbour without a correlation (a flat overlap) leaves the integer peak as it is.
-    finite = np.isfinite(before) and np.isfinite(after)
-    shift = 0.5 * (before - after) / curvature if finite and curvature < 0.0 else 0.0
-    return float((lags[i] + shift) * dt)
+    return float((lags[i] + _parabolic_shift(r[i - 1], r[i], r[i + 1])) * dt)
+
+
+@dataclass(frozen=True)
+class DelayEstimate:
+    """A delay with its confidence; ``lag_s`` is None ("no estimate") with a ``reason``.
+
+    Attributes:
+        lag_s: Delay of the response behind the reference [s], or None when not trusted.
+        confidence: ``peak * sharpness * energy``, in [0, 1]; 0 for a peak at a range edge.
+        correlation: Pearson correlation at the best lag, in [-1, 1] (nan when undefined).
+        peak_lag_s: The best lag found, trusted or not [s] (None when nothing correlates).
+        peak: ``max(correlation, 0) ** 2``, the share of the response's variance that the
+            shifted reference explains.
+        sharpness: How far the peak stands above its best rival and the range's floor, in [0, 1].
+        energy: Share of the reference's variance above the noise floor, in [0, 1].
+        reason: Why there is no estimate, a sentence; None when ``lag_s`` is set.
+    """
+
+    lag_s: float | None
+    confidence: float
+    correlation: float
+    peak_lag_s: float | None
+    peak: float
+    sharpness: float
+    energy: float
+    reason: str | None
+
+
+def _detrended(s: np.ndarray) -> np.ndarray:
+    """``s`` less its least-squares straight line: a steady drift carries no timing."""
+    t = np.arange(s.size) - 0.5 * (s.size - 1)
+    return s - s.mean() - t * (t @ s) / (t @ t)
+
+
+def _rival(r: np.ndarray, best: int) -> float:
+    """Highest correlation of a peak separated from ``best`` by a valley deeper than RIPPLE.
+
+    Range edges count when the curve still rises into them (a peak beyond the range). Returns
+    ``-inf`` when the curve falls away from ``best`` on both sides.
+    """
+    rival = -np.inf
+    for j in range(r.size):
+        if j == best:
+            continue
+        left = r[j - 1] if j > 0 else -np.inf
+        right = r[j + 1] if j + 1 < r.size else -np.inf
+        if not (r[j] >= left and r[j] >= right and np.isfinite(r[j])):
+            continue
+        between = r[min(j, best) : max(j, best) + 1]
+        if r[j] - np.min(between) >= RIPPLE:
+            rival = max(rival, float(r[j]))
+    return rival
+
+
+def estimate_delay_with_confidence(
+    reference,
+    response,
+    dt: float,
+    max_lag_s: float,
+    *,
+    min_lag_s: float = 0.0,
+    noise_floor: float = 0.0,
+    min_confidence: float = MIN_CONFIDENCE,
+) -> DelayEstimate:
+    """Delay [s] of ``response`` behind ``reference`` with a confidence; "no estimate" if weak.
+
+    A steady drift only shifts a signal and carries no timing, so the correlation is partial
+    given time: the Pearson correlation ``r(L)`` of ``reference[n]`` and ``response[n + L]``,
+    each less its least-squares straight line over their overlap, at each integer lag ``L`` with
+    ``min_lag_s <= L dt <= max_lag_s``, and the best integer lag refined by a parabola through
+    it and its neighbours. The confidence multiplies three terms, each in [0, 1]::
+
+        peak      = max(r1, 0)^2                              (a) peak height, r1 = r(best lag)
+        sharpness = clip(min(r1 - r2, r1 - r_min) / 0.2, 0, 1)  (b) uniqueness and depth
+        energy    = clip(1 - (noise_floor / sigma)^2, 0, 1)   (c) signal energy
+        confidence = peak * sharpness * energy
+
+    ``peak`` is the share of the response's variance that the shifted reference explains.
+    ``r2`` is the best rival peak: a local maximum (or a range edge the curve rises into)
+    separated from the best one by a valley deeper than 0.02, ``-inf`` when there is none; a
+    periodic motion whose period fits in the range gives ``r2 ~ r1`` (ambiguous lag). ``r_min``
+    is the lowest correlation in the range: a curve that stays flat over the whole range (a slow
+    motion) cannot place its peak. ``sigma`` is the standard deviation of the detrended
+    reference, so ``energy`` is the share of its variance above white noise of standard
+    deviation ``noise_floor`` (an idle operator's hand is all noise floor).
+
+    The result is "no estimate" (``lag_s`` None, with a reason) when the confidence is below
+    ``min_confidence``, when nothing correlates positively, or when the best lag is at an edge
+    of the range (the true lag may lie beyond it; the confidence is then 0). The range is
+    physical: through a causal, non-predictive stack the response cannot lead its reference, so
+    end-to-end latency and control delay search ``0 <= lag <= max_lag_s``; a response that
+    leads peaks at the lower edge and is rejected, never reported as a negative delay.
+
+    Args:
+        reference: The leading signal, shape (N,).
+        response: The lagging signal, shape (N,), sampled at the same instants.
+        dt: Sample period [s].
+        max_lag_s: Largest lag searched [s], at most half the duration.
+        min_lag_s: Smallest lag searched [s], below ``max_lag_s`` by at least two samples.
+        noise_floor: Standard deviation of the reference's measurement noise, in the signals'
+            unit (metres for positions, radians for joint angles).
+        min_confidence: Confidence below which there is no estimate, in [0, 1].
+
+    Raises:
+        DelayEstimationError: For malformed input only: shapes, non-finite values, too few
+            samples, a non-positive ``dt``, a negative noise floor or an impossible lag range.
+    """
+    x = np.asarray(reference, dtype=float)
+    y = np.asarray(response, dtype=float)
+    if x.ndim != 1 or x.shape != y.shape:
+        raise DelayEstimationError(
+            f"reference and response must be 1-D and of equal length, got {x.shape} and {y.shape}"
+        )
+    if x.size < MIN_SAMPLES:
+        raise DelayEstimationError(
+            f"signals are too short ({x.size} samples, need at least {MIN_SAMPLES}): record longer"
+        )
+    if not (np.all(np.isfinite(x)) and np.all(np.isfinite(y))):
+        raise DelayEstimationError("signals contain NaN or infinite values: drop or fill the gaps")
+    if not dt > 0.0:
+        raise DelayEstimationError(f"dt must be positive, got {dt}")
+    if not (noise_floor >= 0.0 and 0.0 <= min_confidence <= 1.0):
+        raise DelayEstimationError(
+            f"noise_floor must be >= 0 and min_confidence in [0, 1], got {noise_floor} and "
+            f"{min_confidence}"
+        )
+    n = x.size
+    k_lo, k_hi = math.ceil(min_lag_s / dt - 1e-9), math.floor(max_lag_s / dt + 1e-9)
+    if not (-(n // 2) <= k_lo and k_lo + 2 <= k_hi <= n // 2):
+        raise DelayEstimationError(
+            f"lag range [{min_lag_s:g}, {max_lag_s:g}] s is [{k_lo}, {k_hi}] samples; it must "
+            f"span at least 2 samples within half the signal ({n // 2} samples = "
+            f"{n // 2 * dt:g} s)"
+        )
+    x, y = _detrended(x), _detrended(y)
+    sigma = float(np.std(x))
+    energy = float(np.clip(1.0 - (noise_floor / sigma) ** 2, 0.0, 1.0)) if sigma > 0 else 0.0
+
+    def none(reason: str, r1: float = math.nan, lag: float | None = None, peak: float = 0.0,
+             sharpness: float = 0.0, confidence: float = 0.0) -> DelayEstimate:
+        return DelayEstimate(None, confidence, r1, lag, peak, sharpness, energy, reason)
+
+    if energy <= 0.0:
+        return none(f"too little motion: the reference's standard deviation about its trend, "
+                    f"{sigma:.3g}, is within the noise floor {noise_floor:g}")
+    if not np.std(y) > 0.0:
+        return none("the response does not move")
+    lags = np.arange(k_lo, k_hi + 1)
+    r = _lagged_correlation(x, y, lags, detrend=True)
+    i = int(np.argmax(r))
+    r1 = float(r[i])
+    if not r1 > 0.0:
+        return none("the signals are not positively correlated at any lag in "
+                    f"[{min_lag_s * 1e3:g}, {max_lag_s * 1e3:g}] ms", r1)
+    lag = float((lags[i] + (_parabolic_shift(r[i - 1], r[i], r[i + 1])
+                            if 0 < i < r.size - 1 else 0.0)) * dt)
+    peak = r1 * r1
+    r_min = float(np.min(r[np.isfinite(r)]))
+    sharpness = float(np.clip(min(r1 - _rival(r, i), r1 - r_min) / PEAK_MARGIN, 0.0, 1.0))
+    confidence = peak * sharpness * energy
+    if i == 0 or i == r.size - 1:
+        side = "response leads its reference" if i == 0 else "delay is longer than the range"
+        return none(f"the correlation peaks at the edge of the lag range ({lag * 1e3:+.0f} ms "
+                    f"in [{min_lag_s * 1e3:g}, {max_lag_s * 1e3:g}] ms): the {side}, or the "
+                    "signals do not measure the same motion", r1, lag, peak, sharpness)
+    if confidence < min_confidence:
+        return none(f"no clear correlation peak (confidence {confidence:.2f} < {min_confidence:g}"
+                    f": correlation {r1:.2f}, sharpness {sharpness:.2f}, energy {energy:.2f})",
+                    r1, lag, peak, sharpness, confidence)
+    return DelayEstimate(lag, confidence, r1, lag, peak, sharpness, energy, None)
 
 
 def _fit_sine(t: np.ndarray, signals: np.ndarray, omega: float) -> tuple[np.ndarray, np.ndarray]:

@@ -22,7 +22,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from controller.errors import DelayEstimationError
 from controller.theory import delay_exact, zoh_delay
 from server.app.state_out import StatePublisher
 from server.io.ingest import FrameStore, ZenohIngest, load_body_maps
@@ -176,13 +175,6 @@ def _progress(total_s: float, enabled: bool):
     return update
 
 
-def _estimate(fn, window_s: float) -> float | None:
-    try:
-        return 1e3 * fn(window_s)
-    except DelayEstimationError:
-        return None
-
-
 def build_report(loop: TeleopLoop, cfg: HeadlessCfg, wall_s: float, store: FrameStore,
                  synthetic: bool | None = None) -> dict:
     """The report JSON of a finished run (every field: docs/report.md).
@@ -223,9 +215,13 @@ def build_report(loop: TeleopLoop, cfg: HeadlessCfg, wall_s: float, store: Frame
               "rejected": {} if health is None else dict(health.rejected),
               "restarts": 0 if health is None else health.restarts,
               "rate_hz": None if health is None else health.rate_hz}
+    # Over the run from settle_s after calibration on: value, window and confidence of each,
+    # or None with the reason ("no estimate") rather than a doubtful number.
+    estimates = loop.latency.estimates(window if window is not None else 10.0)
     return {
-        "e2e_latency_ms": _estimate(loop.latency.end_to_end_s, window),
-        "control_delay_ms": _estimate(loop.latency.control_delay_s, window),
+        "e2e_latency_ms": estimates["end_to_end"]["value_ms"],
+        "control_delay_ms": estimates["control_delay"]["value_ms"],
+        "latency_estimates": estimates,
         # The synthetic operator's motion and its theory sit at the top level, as before.
         **{k: v for k, v in operator.items() if k != "kind"},
         "operator": operator["kind"],

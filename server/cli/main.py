@@ -164,7 +164,7 @@ GENERATED: dict[str, tuple[str, str]] = {
               "server.cli.stand_command"),
     "publish": ("reference publisher: a synthetic or replayed operator streaming poses over "
                 "zenoh", "server.cli.publish_command"),
-    "bridge": ("device bridges (optitrack, steamvr-udp): a real device's stream to wire "
+    "bridge": ("device bridges (optitrack, steamvr-udp, openvr, pico): a device's stream to wire "
                "format v1 over zenoh", "server.cli.bridge_command"),
 }
 

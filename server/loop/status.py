@@ -11,7 +11,6 @@ import time
 import numpy as np
 
 from controller.calibration import MappingCalibration
-from controller.errors import DelayEstimationError
 from controller.links import LINK_NAMES
 from server.loop.snapshot import Snapshot
 
@@ -21,13 +20,12 @@ class LoopStatus:
 
     # ------------------------------------------------------------------ estimates and state
     def _refresh_estimates(self) -> None:
-        window = self.cfg.latency_window_s
-        for key, estimate in (("e2e_ms", self.latency.end_to_end_s),
-                              ("control_delay_ms", self.latency.control_delay_s)):
-            try:
-                self._latest_estimates[key] = 1e3 * estimate(window)
-            except DelayEstimationError:
-                self._latest_estimates[key] = None
+        # Value, window and confidence of both (server/loop/latency.py); a value is None
+        # ("no estimate", with the reason) rather than a doubtful number.
+        estimates = self.latency.estimates(self.cfg.latency_window_s)
+        self._latest_estimates["e2e_ms"] = estimates["end_to_end"]["value_ms"]
+        self._latest_estimates["control_delay_ms"] = estimates["control_delay"]["value_ms"]
+        self._latest_estimates["estimates"] = estimates
 
     def tracking_means(self, recent: bool = False) -> dict[str, float] | None:
         """Mean E_pos, E_l_pos, E_l_rot over the run (or the last 5 s)."""

@@ -22,6 +22,7 @@ from collections import deque
 from collections.abc import Callable
 from concurrent.futures import Future
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -283,8 +284,8 @@ class TeleopLoop(LoopCommands, LoopStatus):
         self._last_seq: tuple[str, int] | None = None
         self.pose_window = PoseWindow()
         self._first_capture_ns: int | None = None
-        self._latest_estimates: dict[str, float | None] = {"e2e_ms": None,
-                                                            "control_delay_ms": None}
+        self._latest_estimates: dict[str, Any] = {"e2e_ms": None, "control_delay_ms": None,
+                                                  "estimates": None}
         self.policy.reset(self._robot_state(), self.default_pose)
         self._policy_name = built.name
         # Freeing the old model, data and policy takes 10-25 ms (measured), holding the

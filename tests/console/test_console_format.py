@@ -63,7 +63,17 @@ def test_latency_next_to_tracking_with_units():
               "tracking": {"E_pos": 0.0123, "E_l_pos": 0.0041, "E_l_rot": math.radians(2.0)},
               "rtf": 0.99712, "deadline_misses": 4, "stalls": 1, "ticks": 900}
     text = latency_tracking_markdown(status)
-    assert "**47.2 ms**" in text and "| control delay | **–** |" in text
+    assert "**47.2 ms**" in text and "| control delay | – |" in text
+    # With the estimator's blocks: the value's confidence and window, or why there is none.
+    estimates = {"end_to_end": {"value_ms": 47.25, "window_s": 9.98, "confidence": 0.934,
+                                "reason": None},
+                 "control_delay": {"value_ms": None, "window_s": 10.0, "confidence": 0.12,
+                                   "reason": "operator idle: hand moved 4 mm in the last 10 s"}}
+    rich = latency_tracking_markdown({**status, "latency": {**status["latency"],
+                                                            "estimates": estimates}})
+    assert "**47.2 ms** (confidence 0.93, last 10 s)" in rich
+    assert "| control delay | no estimate: operator idle: hand moved 4 mm in the last 10 s |" \
+        in rich
     assert "12.3 mm" in text and "4.1 mm" in text and "(2.0°)" in text
     assert "0.997" in text and "| missed deadlines | 4 (stalls 1, ticks 900) |" in text
     assert "| scheduling | – |" in text

@@ -74,16 +74,21 @@ def steamvr_bodies(poses: Mapping[str, tuple[float, ...] | None]
     Returns:
         (bodies, untracked): the wire body objects; the roles that are untracked (None).
     """
+    tracked = [pose for pose in poses.values() if pose is not None]
+    # One batched conversion: a call per device costs ~0.2 ms each (einsum set-up), 6x per frame.
+    rots = (quat_to_matrix(np.array([(p[6], p[3], p[4], p[5]) for p in tracked], dtype=float))
+            .tolist() if tracked else [])
     bodies: list[dict] = []
     untracked: list[str] = []
+    k = 0
     for role, pose in poses.items():
         if pose is None:
             bodies.append({"role": role, "tracked": False})
             untracked.append(role)
             continue
-        x, y, z, qx, qy, qz, qw = pose
-        rot = quat_to_matrix(np.array([qw, qx, qy, qz]))
-        rows = [[*map(float, rot[i]), float(t)] for i, t in enumerate((x, y, z))]
+        rot = rots[k]
+        k += 1
+        rows = [[*rot[i], float(t)] for i, t in enumerate(pose[:3])]
         bodies.append({"role": role, "matrix_3x4": rows})
     return bodies, tuple(untracked)
 
