@@ -102,6 +102,7 @@ def run_through_bridge(link_poses: Callable[[float], tuple], seconds: float, *,
         "rejected_by_cause": {cause: n for cause, n in data["rejected"].items() if n},
         "E_l_pos_m": {k: v["E_l_pos"] for k, v in by_link.items()},
         "pelvis_E_pos_m": by_link.get("pelvis", {}).get("E_pos"),
+        "latency_estimates": data.get("latency_estimates"),
     }
 
 
