@@ -226,6 +226,7 @@ class LoopCommands:
             self._last_seq = None
             self._first_capture_ns = None
             self._engage_pending = True  # another operator: engage softly onto their pose
+            self.pose_window.clear()  # never calibrate one operator on another's frames
             return {"source": self.source}
 
         return cmd.Deferred(prepare=prepare, install=install)
@@ -233,20 +234,20 @@ class LoopCommands:
     def _calibrate_and_save_plan(self, operator: str) -> cmd.Deferred:
         store = self._store()
         store.check_name(operator)  # refuse before changing anything
-        calibration = self._calibration_from_stream()
+        calibration, origin = self._calibration_from_stream()
 
         def install(path: Path) -> dict:
-            self._set_calibration(calibration, operator)
+            self._set_calibration(calibration, operator, origin)
             return {**calibration_summary(calibration), "saved": str(path)}
 
         return cmd.Deferred(prepare=lambda: store.prepare_save(operator, calibration),
                             commit=store.commit_save, discard=store.abandon_save,
                             install=install)
 
-    def _calibration_from_stream(self) -> MappingCalibration:
+    def _calibration_from_stream(self) -> tuple[MappingCalibration, dict]:
         """A calibration from the active source's last half second of frames; refuses a missing
         or stale stream (saying why its frames are rejected, if they are), or an operator not
-        still or not in the pose (CalibrationError)."""
+        still or not in the pose (CalibrationError). Returns it with what it was made from."""
         frame = self.store.latest(self.source)
         health = self.store.health().get(self.source)
         why = (f" (its frames are being rejected: {health.last_rejection})"
@@ -273,10 +274,12 @@ class LoopCommands:
             problems += check_calibration_pose(*mean_sample(positions, quats))
         return {"ready": not problems, "problems": problems}
 
-    def _calibration_from_window(self, window_s: float = STILL_WINDOW_S) -> MappingCalibration:
+    def _calibration_from_window(self, window_s: float = STILL_WINDOW_S
+                                 ) -> tuple[MappingCalibration, dict]:
         """A calibration on the mean pose of the last `window_s` [s] of the active source's
         frames (0: the newest frame); refuses an operator who moved in it, or one not in the pose
-        (CalibrationError, every problem in words)."""
+        (CalibrationError, every problem in words). Returns it with what it was made from: the
+        source, the number of frames and their span [s]."""
         times, positions, quats = self.pose_window.arrays(window_s)
         problems = check_stillness(times, positions, window_s)
         mean_p, mean_q = mean_sample(positions, quats) if len(times) else (None, None)
@@ -285,10 +288,8 @@ class LoopCommands:
         if problems:
             raise CalibrationError(problems)
         calibration = calibrate(mean_p, mean_q, self.robot_pose)
-        # What it was computed from, for the status and a headless run's report.
-        self._window_origin = {"source": self.source, "frames": int(len(times)),
-                               "span_s": float(times[-1] - times[0])}
-        return calibration
+        return calibration, {"source": self.source, "frames": int(len(times)),
+                             "span_s": float(times[-1] - times[0])}
 
     def _apply(self, command: cmd.Command):
         handler = self.command_handlers.get(type(command))
@@ -300,8 +301,8 @@ class LoopCommands:
             self._kp, self._kd, self._eta = self.gains.compute(self.tuning)
             return self.tuning.as_dict()
         if isinstance(command, cmd.Calibrate):  # without a name to save it under
-            calibration = self._calibration_from_stream()
-            self._set_calibration(calibration, None)
+            calibration, origin = self._calibration_from_stream()
+            self._set_calibration(calibration, None, origin)
             return calibration_summary(calibration)
         if isinstance(command, cmd.SetSource):
             if command.source not in self.known_sources():
@@ -311,6 +312,7 @@ class LoopCommands:
             self._last_seq = None
             self._first_capture_ns = None
             self._engage_pending = True  # another operator: engage softly onto their pose
+            self.pose_window.clear()  # never calibrate one operator on another's frames
             return {"source": self.source}
         if isinstance(command, cmd.Resume):
             frame = self.store.latest(self.source)
@@ -346,10 +348,11 @@ class LoopCommands:
         """Use `calibration` from now on (call from the loop thread, e.g. a command handler)."""
         self._set_calibration(calibration, name)
 
-    def _set_calibration(self, calibration: MappingCalibration, name: str | None) -> None:
+    def _set_calibration(self, calibration: MappingCalibration, name: str | None,
+                         origin: dict | None = None) -> None:
+        """Use `calibration`; `origin` says which frames it came from (None: a file)."""
         self.calibration = calibration
         self.calibration_name = name
-        origin, self._window_origin = self._window_origin, None
         self.calibration_origin = {
             "at_s": self.sim.time, "name": name,
             **(origin or {"source": None, "frames": 0, "span_s": 0.0})}

@@ -140,6 +140,13 @@ class LatencyTracker:
 
     # ------------------------------------------------------------------ estimation
     def _end_to_end(self, window_s: float | None, max_lag_s: float) -> _Outcome:
+        try:
+            return self._end_to_end_unguarded(window_s, max_lag_s)
+        except (DelayEstimationError, np.linalg.LinAlgError, ValueError) as exc:
+            # A non-finite sample (a policy that returned NaN) must not take the loop down.
+            return _Outcome(None, 0.0, 0.0, f"no estimate: {exc}")
+
+    def _end_to_end_unguarded(self, window_s: float | None, max_lag_s: float) -> _Outcome:
         if len(self._operator) < 20 or len(self._robot) < 20:
             return _Outcome(None, 0.0, 0.0, "not enough operator or robot samples yet")
         end = min(self._operator[-1][0], self._robot[-1][0])
@@ -194,12 +201,17 @@ class LatencyTracker:
         delays, weights, used, confidences, reasons = [], [], [], [], []
         for j in range(q_t.shape[1]):
             motion = np.ptp(q_t[:, j])
-            if motion < min_motion_rad:
+            if not np.isfinite(motion) or motion < min_motion_rad:
                 continue
-            estimate = estimate_delay_with_confidence(
-                np.interp(grid, t, q_t[:, j]), np.interp(grid, t, q[:, j]), _GRID_DT,
-                max_lag_s=min(max_lag_s, 0.45 * covered),
-                noise_floor=self.joint_noise_floor_rad, min_confidence=self.min_confidence)
+            try:
+                estimate = estimate_delay_with_confidence(
+                    np.interp(grid, t, q_t[:, j]), np.interp(grid, t, q[:, j]), _GRID_DT,
+                    max_lag_s=min(max_lag_s, 0.45 * covered),
+                    noise_floor=self.joint_noise_floor_rad, min_confidence=self.min_confidence)
+            except DelayEstimationError as exc:  # e.g. a NaN target: this joint says nothing
+                confidences.append((0.0, motion))
+                reasons.append(str(exc))
+                continue
             confidences.append((estimate.confidence, motion))
             if estimate.lag_s is None:
                 reasons.append(estimate.reason)

@@ -22,7 +22,12 @@ class LoopStatus:
     def _refresh_estimates(self) -> None:
         # Value, window and confidence of both (server/loop/latency.py); a value is None
         # ("no estimate", with the reason) rather than a doubtful number.
-        estimates = self.latency.estimates(self.cfg.latency_window_s)
+        try:
+            estimates = self.latency.estimates(self.cfg.latency_window_s)
+        except Exception as exc:  # noqa: BLE001 - an estimate must never stop the loop
+            reason = f"estimation failed: {type(exc).__name__}: {exc}"
+            none = {"value_ms": None, "window_s": 0.0, "confidence": 0.0, "reason": reason}
+            estimates = {"end_to_end": dict(none), "control_delay": dict(none)}
         self._latest_estimates["e2e_ms"] = estimates["end_to_end"]["value_ms"]
         self._latest_estimates["control_delay_ms"] = estimates["control_delay"]["value_ms"]
         self._latest_estimates["estimates"] = estimates

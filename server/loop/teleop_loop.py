@@ -187,7 +187,6 @@ class TeleopLoop(LoopCommands, LoopStatus):
         self.calibration: MappingCalibration | None = None
         self.calibration_name: str | None = None
         self.calibration_origin: dict | None = None  # when and from what it calibrated
-        self._window_origin: dict | None = None
         self.calibration_error = ""
         self._mapping: CartesianMapping | None = None
         self._inertia = inertia
@@ -273,6 +272,8 @@ class TeleopLoop(LoopCommands, LoopStatus):
         self._stand_pelvis = built.stand_pelvis
         self._coupling = np.zeros((29, 29))
         self._kd_scale = 1.0
+        # A new simulation starts standing: engage softly onto the operator again.
+        self._engage, self._engage_pending, self.engage_progress = None, True, 1.0
         self._frozen: np.ndarray | None = None
         self._q_target = self.default_pose.copy()
         self._qd_target = np.zeros(29)
@@ -525,8 +526,8 @@ class TeleopLoop(LoopCommands, LoopStatus):
             return
         try:
             # Half a second of stillness, or as much as the operator was asked to wait.
-            self._set_calibration(self._calibration_from_window(min(after, STILL_WINDOW_S)),
-                                  None)
+            calibration, origin = self._calibration_from_window(min(after, STILL_WINDOW_S))
+            self._set_calibration(calibration, None, origin)
         except CalibrationError as exc:
             self.calibration_error = str(exc)
             self._first_capture_ns = frame.capture_ns  # try again `after` seconds later

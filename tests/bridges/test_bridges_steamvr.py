@@ -56,7 +56,10 @@ def test_parse_packet_untracked_sentinel_and_errors():
     assert p.poses["waist"] == (0.0, 0.93, 0.0, 0.0, 0.0, 0.0, 1.0)
     for bad in (b"FRAME,x", b"HELLO,1", packet(1)[:-5] + b"nan,1", packet(1) + b",WAIST,1",
                 packet(1).replace(b"RIGHTFOOT", b"RIGHTTOE"), b"\xff\xfe",
-                packet(1).split(b",LEFTFOOT")[0]):
+                packet(1).split(b",LEFTFOOT")[0],
+                # A zero (or absurd) quaternion would be NaN on the wire: refused when parsed.
+                packet(1, POSES | {"HMD": (0.0, 1.6, 0.0, 0, 0, 0, 0)}),
+                packet(1, POSES | {"HMD": (0.0, 1.6, 0.0, 1e200, 0, 0, 1)})):
         with pytest.raises(SteamVRFormatError):
             parse_packet(bad)
 

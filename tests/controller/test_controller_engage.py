@@ -47,7 +47,8 @@ def test_the_blend_goes_from_the_robot_pose_onto_the_moving_target():
     blend = EngageBlend(start_p, start_q, start_s=10.0, duration_s=2.0)
     target_q = np.tile(quat_from_axis_angle([1.0, 0.0, 0.0], 0.6), (6, 1))
     p0, q0, s0 = blend.targets(10.0, start_p + 1.0, target_q)
-    np.testing.assert_allclose(p0, start_p) and np.testing.assert_allclose(q0, start_q)
+    np.testing.assert_allclose(p0, start_p)
+    np.testing.assert_allclose(q0, start_q)
     assert s0 == 0.0 and not blend.done(10.0)
     # Midway: half of the way (s(1/2) = 1/2) towards where the target is *now*.
     moved = start_p + 3.0
@@ -55,7 +56,8 @@ def test_the_blend_goes_from_the_robot_pose_onto_the_moving_target():
     np.testing.assert_allclose(p1, start_p + 1.5)
     np.testing.assert_allclose(quat_angle_between(q1, start_q), 0.3, atol=1e-9)
     p2, _, s2 = blend.targets(12.0, moved, target_q)
-    np.testing.assert_allclose(p2, moved) and blend.done(12.0)
+    np.testing.assert_allclose(p2, moved)
+    assert blend.done(12.0)
     assert s2 == 1.0
     with pytest.raises(ParameterError, match="positive"):
         EngageBlend(start_p, start_q, start_s=0.0, duration_s=0.0)

@@ -102,3 +102,22 @@ def test_empty_tracker_says_why():
         assert estimate == {"value_ms": None, "window_s": 0.0, "confidence": 0.0,
                             "reason": estimate["reason"]}
         assert "not enough" in estimate["reason"]
+
+
+def test_a_nan_in_the_history_is_no_estimate_not_an_exception():
+    # A policy that returned one NaN target, an operator sample with NaN: the estimates (run on
+    # the loop thread) say so and the loop goes on.
+    tracker = LatencyTracker(np.ones(29, bool))
+    for k in range(600):
+        t = k / 50.0
+        hand = np.zeros((6, 3))
+        hand[RIGHT_HAND] = [np.sin(t), 0.0, 0.0]
+        q_t = np.full(29, np.sin(t + 0.05))
+        if k == 300:
+            q_t[3] = np.nan
+        tracker.add_robot(t, hand, q_t, np.full(29, np.sin(t)))
+        tracker.add_operator(t, np.full((6, 3), np.nan) if k == 200 else hand)
+    estimates = tracker.estimates(10.0)
+    assert estimates["end_to_end"]["value_ms"] is None and estimates["end_to_end"]["reason"]
+    control = estimates["control_delay"]
+    assert control["value_ms"] is None or np.isfinite(control["value_ms"])

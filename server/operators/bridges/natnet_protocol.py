@@ -23,6 +23,7 @@ it does not use; before 4.1 the skipped parts are walked field by field.
 
 from __future__ import annotations
 
+import math
 import struct
 from dataclasses import dataclass
 
@@ -336,8 +337,11 @@ def parse_frame(payload: bytes, version: tuple[int, ...]) -> FrameOfData:
     bodies = []
     for _ in range(n_bodies):
         ident, x, y, z, qx, qy, qz, qw, error, params = r.unpack(_RIGID_BODY_FRAME)
+        # Garbage floats (a version mismatch, a corrupt datagram) make the body untracked, not
+        # a NaN on the wire.
+        finite = all(math.isfinite(v) for v in (x, y, z, qx, qy, qz, qw))
         bodies.append(RigidBody(id=ident, position=(x, y, z), quat_xyzw=(qx, qy, qz, qw),
-                                tracked=bool(params & 0x01), error=error))
+                                tracked=bool(params & 0x01) and finite, error=error))
     frame = FrameOfData(frame_number=frame_number, rigid_bodies=tuple(bodies))
     try:
         _skip_sized(r, v, _walk_skeletons)

@@ -174,7 +174,8 @@ class NatNetReader:
                 data, sender = sock.recvfrom(_RECV_BYTES)
             except (TimeoutError, BlockingIOError):
                 return packets
-            except ConnectionRefusedError:  # ICMP port unreachable: nobody on the port yet
+            except (ConnectionRefusedError, ConnectionResetError):
+                # ICMP port unreachable (Windows reports it as a reset): nobody there yet
                 return packets
             if sender[0] == address[0]:  # anything else on this port is not Motive's
                 packets.append((data, time.monotonic_ns()))

@@ -124,6 +124,7 @@ class PolledReader:
         self.bad_packets = 0  # device values that were no pose (non-finite, cut short)
         self.unmapped: set[str] = set()  # every body is sent under a role: none is unmapped
         self.skipped = 0  # deadlines skipped because a poll came late
+        self._poll_clock_started = False
         self._clock, self._sleep = clock, sleep
         self._poll_clock: PollClock | None = None
 
@@ -144,7 +145,11 @@ class PolledReader:
             return []
         if wait > 0:
             self._sleep(wait)
+        first = self._poll_clock_started is False
+        self._poll_clock_started = True
         tick, skipped = self._poll_clock.tick(self._clock())
-        self.skipped += skipped
+        # Before the first poll nothing was published, so deadlines passed then (a preempted
+        # thread) are no dropped frames, as the wire's first seq says too.
+        self.skipped += 0 if first else skipped
         sample = self.poll(tick, time.monotonic_ns())
         return [] if sample is None else [sample]

@@ -131,10 +131,15 @@ def _publish(cfg: BridgeCfg, sample: DeviceSample, sequencer: FrameSequencer,
     if seq is None:
         stats.duplicate(time.monotonic())
         return
-    publisher.put(wire_message(source=cfg.source, seq=seq,
+    try:
+        message = wire_message(source=cfg.source, seq=seq,
                                capture_ns=sample.receive_ns - sample.device_latency_ns,
                                style=sample.style, basis=sample.basis, bodies=sample.bodies,
-                               extra=sample.extra))
+                               extra=sample.extra)
+    except ValueError:  # a non-finite number got through: count it, keep the bridge running
+        stats.bad_packets(1)
+        return
+    publisher.put(message)
     latency_ns = time.monotonic_ns() - sample.receive_ns + sample.device_latency_ns
     stats.frame(dropped=dropped, untracked=sample.untracked, latency_ns=latency_ns,
                 at_s=time.monotonic())

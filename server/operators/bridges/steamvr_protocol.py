@@ -100,6 +100,11 @@ def parse_packet(data: bytes) -> SteamVRPacket:
             if i + 8 > len(parts):
                 raise SteamVRFormatError(f"block {label} has fewer than 7 numbers")
             pose = tuple(_number(t, label) for t in parts[i + 1:i + 8])
+            if pose != _UNTRACKED:
+                norm = math.sqrt(sum(v * v for v in pose[3:]))
+                if not 0.5 < norm < 2.0:  # a zero or absurd quaternion is no rotation
+                    raise SteamVRFormatError(f"block {label}: quaternion norm {norm:.3g}")
+                pose = (*pose[:3], *(v / norm for v in pose[3:]))
             poses[POSE_BLOCKS[label]] = None if pose == _UNTRACKED else pose
             i += 8
         elif label in BUTTON_BLOCKS:
