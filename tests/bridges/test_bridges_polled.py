@@ -133,7 +133,7 @@ def test_openvr_bridge_end_to_end_roles_untracked_and_seq(tmp_path):
             del rig["LHR-CTRL-A"]
         polls.append(rig)
     cfg = OpenVRCfg(connect=[free_tcp_endpoint()], source="vr", roles=str(roles_file),
-                    rate_hz=200.0)
+                    rate_hz=100.0, wait_s=30.0)
     summary, store, reader, status = run_replay(
         cfg, lambda replay: OpenVRReader(cfg, cfg.load_roles(), devices=replay), polls, 40)
     assert (summary["sent"], summary["untracked_frames"]) == (40, 4)
@@ -246,7 +246,9 @@ def test_pico_bridge_end_to_end_skips_repeats_and_counts_untracked():
         if n == 12:
             states.append(pico(0))
     states.append(pico(99_000, motion=99, PC_L=None))
-    cfg = PicoCfg(connect=[free_tcp_endpoint()], source="pico", rate_hz=500.0)
+    # 100 Hz and a long wait for the subscriber: on two busy cores a faster burst lost frames to
+    # zenoh's dropping congestion control (seen once under the load run).
+    cfg = PicoCfg(connect=[free_tcp_endpoint()], source="pico", rate_hz=100.0, wait_s=30.0)
     summary, store, reader, status = run_replay(
         cfg, lambda replay: PicoReader(cfg, PICO_ROLES, devices=replay), states, 31)
     assert (summary["sent"], summary["untracked_frames"], reader.repeats) == (31, 2, 6)
