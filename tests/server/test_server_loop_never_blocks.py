@@ -242,8 +242,10 @@ def test_no_api_command_blocks_the_loop(served, tmp_path):
         while loop.ticks <= ticks:
             assert time.monotonic() < deadline, f"{url}: the loop stopped"
             time.sleep(0.01)
-        if end - start > 20 * period_s:  # long enough to count ticks while it was pending
-            assert loop.ticks - ticks >= 5, (url, end - start, loop.ticks - ticks)
+        if end - start > 25 * period_s:  # long enough to count ticks while it was pending
+            # At least one: a machine-wide stall slows the request and the loop alike (a refused
+            # FIFO took 0.66 s, and 3 ticks, in one CI run); a blocked loop trips the gap above.
+            assert loop.ticks - ticks >= 1, (url, end - start, loop.ticks - ticks)
         return response
 
     def status() -> dict:
