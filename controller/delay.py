@@ -28,7 +28,8 @@ PEAK_MARGIN = 0.2  # correlation a peak must stand above its rival and the lag r
 RIPPLE = 0.02  # a local maximum rising less than this above the valley beside it is ripple
 
 
-def _signals(reference, response, dt: float) -> tuple[np.ndarray, np.ndarray]:
+def _checked(reference, response, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """The two signals as float arrays; raises DelayEstimationError for malformed input."""
     x = np.asarray(reference, dtype=float)
     y = np.asarray(response, dtype=float)
     if x.ndim != 1 or x.shape != y.shape:
@@ -43,6 +44,11 @@ def _signals(reference, response, dt: float) -> tuple[np.ndarray, np.ndarray]:
         raise DelayEstimationError("signals contain NaN or infinite values: drop or fill the gaps")
     if not dt > 0.0:
         raise DelayEstimationError(f"dt must be positive, got {dt}")
+    return x, y
+
+
+def _signals(reference, response, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    x, y = _checked(reference, response, dt)
     for name, s in (("reference", x), ("response", y)):
         if np.ptp(s) <= 1e-12 * max(1.0, float(np.max(np.abs(s)))):
             raise DelayEstimationError(
@@ -256,20 +262,7 @@ def estimate_delay_with_confidence(
         DelayEstimationError: For malformed input only: shapes, non-finite values, too few
             samples, a non-positive ``dt``, a negative noise floor or an impossible lag range.
     """
-    x = np.asarray(reference, dtype=float)
-    y = np.asarray(response, dtype=float)
-    if x.ndim != 1 or x.shape != y.shape:
-        raise DelayEstimationError(
-            f"reference and response must be 1-D and of equal length, got {x.shape} and {y.shape}"
-        )
-    if x.size < MIN_SAMPLES:
-        raise DelayEstimationError(
-            f"signals are too short ({x.size} samples, need at least {MIN_SAMPLES}): record longer"
-        )
-    if not (np.all(np.isfinite(x)) and np.all(np.isfinite(y))):
-        raise DelayEstimationError("signals contain NaN or infinite values: drop or fill the gaps")
-    if not dt > 0.0:
-        raise DelayEstimationError(f"dt must be positive, got {dt}")
+    x, y = _checked(reference, response, dt)
     if not (noise_floor >= 0.0 and 0.0 <= min_confidence <= 1.0):
         raise DelayEstimationError(
             f"noise_floor must be >= 0 and min_confidence in [0, 1], got {noise_floor} and "
