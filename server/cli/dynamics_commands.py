@@ -12,6 +12,7 @@ import dataclasses
 from pathlib import Path
 
 from server.cli.generate import given
+from server.cli.optical_flow_command import add_optical_flow
 
 
 def _fmt(value: float) -> str:
@@ -187,7 +188,7 @@ def _add_latency_sweep(experiments: argparse._SubParsersAction) -> None:
 
 
 # Experiments under `extremcontrol experiment`; append new ones here.
-EXPERIMENTS = (_add_delay, _add_latency_sweep)
+EXPERIMENTS = (_add_delay, _add_latency_sweep, add_optical_flow)
 
 
 def add_experiment(commands: argparse._SubParsersAction) -> None:
