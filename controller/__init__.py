@@ -39,6 +39,7 @@ from controller.links import (
 from controller.mapping import CartesianMapping, map_reference, torso_quat_from_headset
 from controller.pd import default_eta, pd_torque, target_velocity
 from controller.pose_check import calibration_frame, check_calibration_pose
+from controller.prediction import predict_links, prediction_lead
 from controller.quaternion import (
     matrix_to_quat,
     quat_align_vectors,
@@ -63,6 +64,7 @@ from controller.quaternion import (
 )
 from controller.robot_pose import RobotCalibrationPose
 from controller.se3 import Pose
+from controller.target_rate import joint_rates, link_rates, polynomial_rate
 from controller.theory import (
     amplitude_ratio,
     closed_loop_response,
@@ -152,4 +154,10 @@ __all__ = [
     "TrackingErrors",
     "tracking_errors",
     "link_errors",
+    # stream-rate target velocities and prediction
+    "polynomial_rate",
+    "link_rates",
+    "joint_rates",
+    "predict_links",
+    "prediction_lead",
 ]

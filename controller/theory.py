@@ -25,6 +25,10 @@ of T/2 and a sinc gain); the backward difference multiplies the samples by
 
 the position path delayed by T/2 and the velocity path by T. (The hold also creates aliases at
 ``omega + 2 pi m / T``; they are not part of the fundamental.) Valid for ``omega < pi / T``.
+
+With q̇_t sampled from the operator's stream at the sample itself (``velocity="sampled"``,
+`controller.target_rate`) instead of differenced, ``D = j omega``: both paths are held alike and
+the response is ``Z H(j omega)``, H's own delay plus exactly T / 2.
 """
 
 from __future__ import annotations
@@ -130,20 +134,34 @@ def _hold_factor(omega: np.ndarray, period_s) -> np.ndarray:
     return np.exp(-0.5j * x) * np.sinc(x / (2.0 * np.pi))
 
 
-def zoh_response(omega, omega_n, eta, period_s, zeta=1.0) -> np.ndarray:
+def _velocity_factor(omega: np.ndarray, z: np.ndarray, velocity: str) -> np.ndarray:
+    """D / (j omega): the held q̇_t's samples relative to the exact derivative's."""
+    if velocity == "backward":
+        return z
+    if velocity == "sampled":
+        return np.ones_like(z)
+    raise ParameterError(f"velocity must be 'backward' or 'sampled', got {velocity!r}")
+
+
+def zoh_response(omega, omega_n, eta, period_s, zeta=1.0, velocity: str = "backward"
+                 ) -> np.ndarray:
     """Fundamental response to a sine target sampled every ``period_s`` [s] and held.
 
     ``Z (omega_n^2 + 2 zeta eta omega_n D) / (s^2 + 2 zeta omega_n s + omega_n^2)``, with the
     hold ``Z = (1 - e^{-j omega T}) / (j omega T)`` and the backward difference
-    ``D = (1 - e^{-j omega T}) / T = j omega Z`` (see the module docstring), complex.
+    ``D = (1 - e^{-j omega T}) / T = j omega Z`` (see the module docstring), complex;
+    ``velocity="sampled"``: ``D = j omega``, the target's velocity at each sample.
     """
     omega, _, denominator = _parts(omega, omega_n, eta, zeta)
     z = _hold_factor(omega, period_s)
-    return z * (omega_n**2 + 2.0 * zeta * eta * omega_n * (1j * omega * z)) / denominator
+    d = 1j * omega * _velocity_factor(omega, z, velocity)
+    return z * (omega_n**2 + 2.0 * zeta * eta * omega_n * d) / denominator
 
 
-def zoh_delay(omega, omega_n, eta, period_s, zeta=1.0) -> np.ndarray:
-    """Delay [s] of the held, backward-difference scheme at ``0 < omega < pi / period_s``.
+def zoh_delay(omega, omega_n, eta, period_s, zeta=1.0, velocity: str = "backward"
+              ) -> np.ndarray:
+    """Delay [s] of the held scheme at ``0 < omega < pi / period_s``, q̇_t the backward
+    difference (``velocity="backward"``) or sampled from the stream (``"sampled"``).
 
     The hold's phase ``-omega T / 2`` is added in closed form so the result does not wrap.
     """
@@ -151,7 +169,8 @@ def zoh_delay(omega, omega_n, eta, period_s, zeta=1.0) -> np.ndarray:
     if not np.all(omega > 0.0):
         raise ParameterError("omega must be positive for a delay")
     z = _hold_factor(omega, period_s)
-    numerator = omega_n**2 + 2.0 * zeta * eta * omega_n * (1j * omega * z)
+    d = 1j * omega * _velocity_factor(omega, z, velocity)
+    numerator = omega_n**2 + 2.0 * zeta * eta * omega_n * d
     angle = -0.5 * omega * period_s + np.angle(numerator) - np.angle(denominator)
     return -angle / omega
 

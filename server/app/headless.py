@@ -196,7 +196,10 @@ def build_report(loop: TeleopLoop, cfg: HeadlessCfg, wall_s: float, store: Frame
         omega = 2 * np.pi * motion.frequency_hz
         eta_arms = tuning.eta_by_group["arms"]
         period = cfg.loop.policy_period_s
-        hold = float(zoh_delay(omega, tuning.omega_n, eta_arms, period, tuning.zeta))
+        # q̇_t differenced over the policy period, or read at the newest sample (LoopCfg).
+        velocity = "backward" if cfg.loop.target_velocity == "backward" else "sampled"
+        hold = float(zoh_delay(omega, tuning.omega_n, eta_arms, period, tuning.zeta,
+                               velocity=velocity))
         exact = float(delay_exact(omega, tuning.omega_n, eta_arms, tuning.zeta))
         half_stream = 0.5 / cfg.operator.rate_hz
         operator.update({
@@ -206,8 +209,8 @@ def build_report(loop: TeleopLoop, cfg: HeadlessCfg, wall_s: float, store: Frame
                 "control_delay_with_hold": 1e3 * hold,
                 "e2e": 1e3 * (hold + half_stream),
                 "note": "exact -phi/omega of H(s) at the motion's frequency; plus the "
-                        "policy-rate hold with a backward-difference feedforward velocity "
-                        "(zoh_delay); plus half the stream period (the mean age of the newest "
+                        "policy-rate hold with the loop's feedforward velocity (zoh_delay: "
+                        f"{velocity}); plus half the stream period (the mean age of the newest "
                         "sample at a tick)",
             }})
     health = store.health().get(loop.source)

@@ -13,6 +13,7 @@ from server.cli.dynamics_commands import (
     add_calibrate_impedance,
     add_experiment,
 )
+from server.cli.floor_command import add_bench_floor
 from server.cli.generate import UsageError, given
 from server.cli.recording_commands import (
     add_bench_recording,
@@ -48,6 +49,7 @@ def _add_bench(commands: argparse._SubParsersAction) -> None:
     _add_bench_server(benches)
     add_bench_recording(benches)
     add_bench_impedance(benches)
+    add_bench_floor(benches)
 
     eng = benches.add_parser("engage", help="peak joint speed and torque when control engages, "
                              "with and without soft engage")
@@ -142,12 +144,15 @@ def _add_bench_console(benches: argparse._SubParsersAction) -> None:
     p.add_argument("--json", default="-", metavar="FILE", help="output file, '-' for stdout")
     p.add_argument("--duration", type=float, help="seconds per phase")
     p.add_argument("--timestep", type=float, help="physics step dt_sim in s")
+    p.add_argument("--events-only", action="store_true",
+                   help="only the page loads and policy switches (missed deadlines during each)")
 
     def run(args: argparse.Namespace) -> int:
         from server.bench.console_bench import run_console_benchmark
         from server.io.json_out import write_json
 
-        write_json(run_console_benchmark(**given(args, duration_s="duration",
+        write_json(run_console_benchmark(events_only=args.events_only,
+                                         **given(args, duration_s="duration",
                                                  timestep="timestep")), args.json)
         return 0
 

@@ -4,7 +4,8 @@ End to end: the lag that maximises the cross-correlation between the operator's 
 published (mapped into the robot frame) and the simulated robot's right hand, both projected on
 the direction the operator's hand moves most over the window (its principal component, less the
 window's steady drift). Control delay: the same between each moving arm joint's target q_t and
-its angle q, averaged. Both search lags in ``[0, max_lag_s]`` only: through this causal,
+its angle q, averaged. Both search lags in ``[0, max_lag_s]`` only (end to end from
+``-predict_s`` when the loop predicts, `LoopCfg.predict_s`): through this causal,
 non-predictive stack the robot cannot lead its target, so a best lag at either edge, a weak or
 ambiguous correlation peak or too little motion is "no estimate" with a reason
 (`controller.delay.estimate_delay_with_confidence` gives the confidence formula). Both run on
@@ -62,14 +63,18 @@ class LatencyTracker:
         direction; motion near it gives "operator idle".
     joint_noise_floor_rad: The same for an arm joint's target [rad].
     min_confidence: Confidence below which there is no estimate, in [0, 1].
+    min_lag_s: Smallest end-to-end lag searched [s]: 0 for this causal stack; minus the
+        prediction horizon when the loop predicts (`LoopCfg.predict_s`), whose robot may then
+        lead its operator.
     """
 
     def __init__(self, joint_mask: np.ndarray, capacity_s: float = 60.0,
                  stream_hz: float = 240.0, tick_hz: float = 50.0,
                  hand_noise_floor_m: float = HAND_NOISE_FLOOR_M,
                  joint_noise_floor_rad: float = JOINT_NOISE_FLOOR_RAD,
-                 min_confidence: float = MIN_CONFIDENCE):
+                 min_confidence: float = MIN_CONFIDENCE, min_lag_s: float = 0.0):
         self.joint_mask = np.asarray(joint_mask, bool)
+        self.min_lag_s = min_lag_s
         self.hand_noise_floor_m = hand_noise_floor_m
         self.joint_noise_floor_rad = joint_noise_floor_rad
         self.min_confidence = min_confidence
@@ -179,7 +184,8 @@ class LatencyTracker:
         response = np.interp(grid, t_rb, x_rb @ direction)
         estimate = estimate_delay_with_confidence(
             reference, response, _GRID_DT, max_lag_s=min(max_lag_s, 0.45 * covered),
-            noise_floor=self.hand_noise_floor_m, min_confidence=self.min_confidence)
+            min_lag_s=self.min_lag_s, noise_floor=self.hand_noise_floor_m,
+            min_confidence=self.min_confidence)
         return _from(estimate, covered)
 
     def _control_delay(self, window_s: float | None, max_lag_s: float,

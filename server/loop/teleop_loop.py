@@ -22,7 +22,7 @@ from collections import deque
 from collections.abc import Callable
 from concurrent.futures import Future
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 
@@ -32,6 +32,7 @@ from controller.errors import CalibrationError
 from controller.mapping import CartesianMapping
 from controller.pd import pd_torque, target_velocity
 from controller.pose_check import STILL_WINDOW_S
+from controller.prediction import predict_links
 from controller.quaternion import quat_from_yaw, quat_mul, quat_to_matrix, yaw_of
 from controller.tracking import link_errors
 from policies.base import Policy, PolicyInput, RobotState
@@ -46,6 +47,7 @@ from server.loop.pose_window import PoseWindow
 from server.loop.safety import SafetyCfg, SafetyMonitor
 from server.loop.snapshot import Snapshot
 from server.loop.status import LoopStatus
+from server.loop.stream_rate import MAX_SPAN_S, StreamHistory, TargetHistory, TargetJacobians
 from server.loop.tick_record import TickRecord
 from server.loop.timing import STAGES, StageTimes
 from server.loop.tuning import JointGains, Tuning, updated
@@ -93,6 +95,20 @@ class LoopCfg:
             over this long [s], the velocity feedforward faded in with them; 0 engages at once.
         engage_gate_m: Resume is refused while either mapped hand is further than this from the
             robot's [m], unless the operator confirms (`Resume(confirm=True)`).
+        target_velocity: Where the feedforward velocity q̇_t comes from: "stream" (the
+            default), the joint targets' velocity at the newest operator sample (a quadratic
+            through the last three targets on their samples' capture times; measured 2.7 ms less
+            end to end than "backward" at 50 Hz with no loss of tracking, `bench floor`);
+            "backward", the difference of consecutive joint targets over the policy period (it
+            reaches the PD law a whole period late; the default before); "jacobian", the mapped
+            link targets' velocity at the newest sample (fitted through the stream's last 3
+            frames) as joint velocities, q̇_t = J⁺ v at the targets' configuration (it leads
+            and costs tracking accuracy). See docs/latency.md.
+        predict_s: Prediction horizon [s], within [0, 0.5]: the mapped link targets are
+            extrapolated this far beyond the newest sample at the stream's velocity
+            (controller/prediction.py), which cancels as much delay on smooth motion and
+            overshoots where it turns; 0 is off. Tracking errors stay measured against the
+            unpredicted targets.
         safety: Stale-stream handling.
     """
 
@@ -114,7 +130,21 @@ class LoopCfg:
     latency_window_s: float = 10.0
     engage_s: float = 2.0
     engage_gate_m: float = 0.35
+    target_velocity: Literal["backward", "stream", "jacobian"] = "stream"
+    predict_s: float = 0.0
     safety: SafetyCfg = field(default_factory=SafetyCfg)
+
+    def __post_init__(self) -> None:
+        if self.target_velocity not in ("backward", "stream", "jacobian"):
+            raise ValueError(f"target_velocity must be 'backward', 'stream' or 'jacobian', got "
+                             f"{self.target_velocity!r}")
+        if not 0.0 <= self.predict_s <= 0.5:
+            raise ValueError(f"predict_s must be within [0, 0.5] s, got {self.predict_s}")
+
+    @property
+    def uses_stream_rate(self) -> bool:
+        """Whether an option needs the stream's link velocities (`predict_s`, "jacobian")."""
+        return self.target_velocity == "jacobian" or self.predict_s > 0.0
 
     @property
     def decimation(self) -> int:
@@ -214,6 +244,18 @@ class TeleopLoop(LoopCommands, LoopStatus):
         self.command_times_ms: deque[float] = deque(maxlen=512)
         self.command_time_max_ms = 0.0
         self.commands_applied = 0
+        # The stream-rate options' frame history, filled by a tap as frames arrive.
+        self._history: StreamHistory | None = None
+        self._jacobians: TargetJacobians | None = None
+        self._rates: tuple[np.ndarray, np.ndarray] | None = None  # this tick's link velocities
+        self._targets_history = (TargetHistory(max_span_s=max(MAX_SPAN_S,
+                                                              3.5 * cfg.policy_period_s))
+                                 if cfg.target_velocity == "stream" else None)
+        self._tick_frame: PoseFrame | None = None  # the frame this tick's targets come from
+        if cfg.uses_stream_rate:
+            self._history = StreamHistory()
+            self._history.follow(self.source)
+            store.add_tap(self._history.tap)
         self._build(cfg.policy)
         self._snapshot = self._make_snapshot(None, None, None)
 
@@ -269,6 +311,8 @@ class TeleopLoop(LoopCommands, LoopStatus):
         self.default_pose = built.default_pose
         self._standing_links = built.standing_links
         self._last_targets = None
+        if self._targets_history is not None:
+            self._targets_history.clear()  # another policy's targets are not this one's
         self._stand_pelvis = built.stand_pelvis
         self._coupling = np.zeros((29, 29))
         self._kd_scale = 1.0
@@ -278,7 +322,11 @@ class TeleopLoop(LoopCommands, LoopStatus):
         self._q_target = self.default_pose.copy()
         self._qd_target = np.zeros(29)
         self._gravity_mask = np.ones(29, bool)
-        self.latency = LatencyTracker(built.arms, tick_hz=self.cfg.policy_hz)
+        # A predicting loop's robot may lead its operator: search negative lags that far too.
+        self.latency = LatencyTracker(built.arms, tick_hz=self.cfg.policy_hz,
+                                      min_lag_s=-self.cfg.predict_s)
+        if self.cfg.target_velocity == "jacobian":
+            self._jacobians = TargetJacobians(sim.model)
         self._tracking_sum = np.zeros((3, 6))
         self._tracking_count = 0
         self._recent_errors: list[np.ndarray] = []
@@ -393,13 +441,18 @@ class TeleopLoop(LoopCommands, LoopStatus):
         # A balancing policy keeps running in every state, on targets that stand still; a
         # harnessed one is simply held by the PD law.
         balancing = self.base_mode == "free"
+        reference = None  # what the tracking errors are measured against
+        self._rates = None
+        self._tick_frame = frame if teleoperating else None
         if teleoperating or balancing:
             start = time.perf_counter_ns()
             if teleoperating:
                 mapped = self._mapping(frame.positions, frame.quats)
                 if self.stream is None and new_frame:  # zenoh: the loop sees the newest only
                     self.latency.add_operator(frame.receive_ns * 1e-9, mapped[0])
-                targets = self._soft_engage(t, robot, mapped)
+                aimed = self._predicted(frame, mapped)
+                targets = self._soft_engage(t, robot, aimed)
+                reference = targets if aimed is mapped else self._engaged(t, mapped)
                 self._last_targets = targets
             else:
                 policy_targets = self._standing_targets(robot, state)
@@ -437,8 +490,8 @@ class TeleopLoop(LoopCommands, LoopStatus):
             torque = self._physics_step()
 
         errors = None
-        if targets is not None:
-            errors = np.stack(link_errors(robot.link_positions, robot.link_quats, *targets))
+        if reference is not None:
+            errors = np.stack(link_errors(robot.link_positions, robot.link_quats, *reference))
             self._tracking_sum += errors
             self._tracking_count += 1
             self._recent_errors.append(errors)
@@ -489,6 +542,26 @@ class TeleopLoop(LoopCommands, LoopStatus):
         self.engage_progress = s
         return positions, quats
 
+    def _predicted(self, frame: PoseFrame, mapped):
+        """The mapped targets the policy gets: `mapped` itself, or extrapolated `predict_s` at
+        the stream's velocity (which this tick's q̇_t reuses, `self._rates`)."""
+        if self._history is None or self._mapping is None:
+            return mapped
+        self._history.follow(self.source)
+        self._rates = self._history.link_velocities(frame, self._mapping)
+        if self._rates is None or self.cfg.predict_s <= 0.0:
+            return mapped
+        (positions, quats), (linear, angular) = mapped, self._rates
+        return predict_links(positions, quats, linear, angular, self.cfg.predict_s)
+
+    def _engaged(self, t: float, mapped):
+        """The unpredicted targets as the soft engage blends them (the tracking reference)."""
+        if self._engage is None:
+            return mapped
+        positions, quats, _ = self._engage.targets(
+            t, *mapped, orientations=self.policy.engage_orientations)
+        return positions, quats
+
     def _policy_failed(self, exc: Exception, robot: RobotState) -> None:
         """Count a policy that raised, keep the targets in force, and restart the policy from
         the robot's state (an IK that diverged starts again from where the robot is)."""
@@ -536,8 +609,24 @@ class TeleopLoop(LoopCommands, LoopStatus):
     def _install(self, joint_targets: np.ndarray, harness, gravity_mask) -> None:
         previous = self._q_target
         self._q_target = np.asarray(joint_targets, float).copy()
-        # Backward difference of consecutive targets over the policy period (it lags ~Δt/2).
-        self._qd_target = target_velocity(self._q_target, previous, self.cfg.policy_period_s)
+        stream_rate = None
+        if self._targets_history is not None:
+            if self._tick_frame is None:
+                self._targets_history.clear()  # not the operator's: start afresh
+            else:
+                stream_rate = self._targets_history.velocity(self._tick_frame, self._q_target)
+        if stream_rate is not None:
+            # The targets' velocity at the newest sample, on the stream's clock.
+            self._qd_target = stream_rate
+        elif self._jacobians is not None and self._rates is not None and \
+                self._last_targets is not None:
+            # The operator's velocity at the newest sample, in joint space: q̇_t = J⁺ v.
+            pelvis = self._last_targets[0][0], self._last_targets[1][0]
+            self._qd_target = self._jacobians.joint_velocities(self._q_target, *pelvis,
+                                                               *self._rates)
+        else:
+            # Backward difference of consecutive targets over the policy period (it lags ~Δt/2).
+            self._qd_target = target_velocity(self._q_target, previous, self.cfg.policy_period_s)
         if harness is not None and self.base_mode == "harness":
             self.sim.set_harness_target(*harness)
         self._gravity_mask = (np.ones(29, bool) if gravity_mask is None

@@ -54,7 +54,7 @@ def assert_same_config(got, expected, path="cfg"):
 LOOP_RENAMES = {"gains_file": "--gains", "realtime": "--fast"}
 # Values a flag can set that differ from any default; str fields need a valid choice.
 STR_VALUES = {"policy": "loco-ik", "source": "mocap", "base_mode": "fixed",
-              "gains_file": "gains.json"}
+              "gains_file": "gains.json", "target_velocity": "backward"}
 
 
 def _setting(name: str, default, flag: str) -> tuple[list[str], object]:

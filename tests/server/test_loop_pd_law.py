@@ -77,7 +77,8 @@ def run_loop(coupling: bool) -> tuple[TeleopLoop, LawSpy]:
         motion="reciprocate", calibration_s=0.6, blend_s=0.3, frequency_hz=1.0, amplitude_m=0.1))
     cfg = LoopCfg(realtime=False, timestep=TIMESTEP_S, policy_hz=POLICY_HZ, policy="ik", eta=ETA,
                   eta_indirect=0.0, gravity_compensation=True, coupling_compensation=coupling,
-                  auto_calibrate_after_s=0.4, engage_s=0.0)  # the full η from the first tick
+                  auto_calibrate_after_s=0.4, engage_s=0.0,  # the full η from the first tick
+                  target_velocity="backward")  # the q̇_t checked below; "stream": floor options
     loop = TeleopLoop(cfg, FrameStore(), stream=SyntheticStream(operator))
     spy = LawSpy(loop)
     for _ in range(TICKS):
