@@ -25,9 +25,9 @@ import numpy as np
 import viser
 
 from console.config import ConsoleCfg
-from console.control import ControlArbiter
+from console.control import ControlArbiter, browser_name
 from console.history import RollingSeries
-from console.layout import build_session
+from console.layout import build_session, warm_icons
 from console.picture import calibration_pose_image
 from console.scene import RobotScene, ViewState
 from console.session import ClientSession
@@ -69,6 +69,8 @@ class ConsoleServer:
         self._wake = threading.Event()
         self._threads: list[threading.Thread] = []
         self.render_ms: list[float] = []
+        self._tuning_seen = loop.tuning
+        self._tuning_changed_at: float | None = None
 
     @property
     def url(self) -> str:
@@ -85,6 +87,7 @@ class ConsoleServer:
             raise ServerError(f"the console could not bind {self.host}:{self.port} (is the port "
                               "in use?)")
         self.picture = calibration_pose_image(self.loop.sim.model)
+        warm_icons()
         self.scene = RobotScene(self.server, self.loop.sim.model)
         self.scene.update(self.loop.snapshot)
         self._aim_new_cameras()
@@ -125,8 +128,8 @@ class ConsoleServer:
             session.closed = True
         if self.arbiter.disconnect(client.client_id):
             for session in self.sessions():
-                session.notify("Control", f"client {client.client_id} left: nobody holds "
-                                          "control")
+                session.notify("Control", f"{browser_name(client.client_id)} left: nobody "
+                                          "holds control")
         self.refresh_soon()
 
     def sessions(self) -> list[ClientSession]:
@@ -206,12 +209,18 @@ class ConsoleServer:
         start = time.perf_counter()
         with self._scene_lock:
             model = self.loop.sim.model
-            if model is not self.scene.source_model:
-                # The loop rebuilt its simulation (a new policy or base mode): redraw the model.
+            if model is not self.scene.source_model and self.scene.can_draw(model):
+                self.scene.source_model = model
+            elif model is not self.scene.source_model:
+                # The loop rebuilt its simulation with other joints (a fixed base): rebuild the
+                # scene. Between the harness and the free base only the harness's own (mocap,
+                # geometry-less) body differs: the drawn robot stays, sparing every browser a
+                # reload of the meshes and the loop seconds of a busy interpreter.
                 view = self.scene.view
                 self.scene.remove()
+                marks = self.scene.marks
                 self.scene = RobotScene(self.server, model)
-                self.scene.view = view
+                self.scene.view, self.scene.marks = view, marks
                 self.scene.apply_view()
             self.scene.update(snapshot)
         self.render_ms.append(1e3 * (time.perf_counter() - start))
@@ -233,12 +242,40 @@ class ConsoleServer:
                 if not sessions:
                     continue
                 view = gather(self.loop, self.cfg.stage_window_ticks)
+                self._mark_scene(view)
                 for session in sessions:
                     session.refresh(view)
             except Exception:  # noqa: BLE001 - read-outs must keep coming
                 log.exception("console refresh failed")
 
+    @property
+    def latency_window_s(self) -> float:
+        """The rolling latency estimates' window [s]."""
+        return float(getattr(self.loop.cfg, "latency_window_s", 10.0))
+
+    @property
+    def theory_velocity(self) -> str:
+        """How the loop makes q̇_t, in `controller.theory.zoh_delay`'s terms: "backward" (the
+        difference of held targets) or "sampled" (at the newest operator sample)."""
+        method = getattr(self.loop.cfg, "target_velocity", "backward")
+        return "backward" if method == "backward" else "sampled"
+
+    def since_tuning_change_s(self) -> float | None:
+        """Seconds since the tuning in force last changed (None: not since the console started)."""
+        if self._tuning_changed_at is None:
+            return None
+        return time.monotonic() - self._tuning_changed_at
+
+    def _mark_scene(self, view) -> None:
+        health = view.health.get(view.status.get("source", ""))
+        marks = self.scene.marks
+        marks.stale = health is None or bool(getattr(health, "stale", True))
+        marks.recording = bool((view.status.get("recording") or {}).get("recording"))
+
     def _sample_history(self, now: float) -> None:
+        if self.loop.tuning is not self._tuning_seen:  # Tuning is immutable: a new one
+            self._tuning_seen = self.loop.tuning
+            self._tuning_changed_at = now
         status = self.loop.snapshot.status
         latency = status.get("latency") or {}
         tracking = status.get("tracking") or {}
@@ -246,6 +283,9 @@ class ConsoleServer:
         def mm(value):
             return None if value is None else 1e3 * value
 
-        self.latency_history.add(now, latency)
+        # Only positive delays are estimates (console.format shows "no estimate" for others).
+        self.latency_history.add(now, {key: value if isinstance(value, int | float) and value > 0
+                                       else None for key, value in latency.items()
+                                       if key in LATENCY_SERIES})
         self.tracking_history.add(now, {"E_pos_mm": mm(tracking.get("E_pos")),
                                         "E_l_pos_mm": mm(tracking.get("E_l_pos"))})

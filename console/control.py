@@ -15,6 +15,11 @@ import threading
 from console.errors import NotInControl
 
 
+def browser_name(client_id: int) -> str:
+    """What the panels call a browser: "browser 1" for viser's client 0."""
+    return f"browser {client_id + 1}"
+
+
 class ControlArbiter:
     """Thread-safe record of the connected clients and the one in control (viser client ids).
 
@@ -80,17 +85,17 @@ class ControlArbiter:
             return
         if holder is None:
             raise NotInControl("nobody holds control: press 'Take control' first")
-        raise NotInControl(f"client {holder} holds control: press 'Take control' to take it "
-                           "over")
+        raise NotInControl(f"{browser_name(holder)} holds control: press 'Take control' to take "
+                           "it over")
 
     def describe(self, viewer_id: int | None) -> str:
-        """The control line a viewer sees, e.g. "control: client 3 (you) · 2 watching"."""
+        """The control line a viewer sees, e.g. "control: this browser (you) · 2 watching"."""
         holder = self._holder
         if holder is None:
             who = "nobody (press Take control)"
         elif holder == viewer_id:
-            who = f"client {holder} (you)"
+            who = f"{browser_name(holder)} (you)"
         else:
-            who = f"client {holder}"
+            who = browser_name(holder)
         watching = len(self.clients)
-        return f"control: {who} · {watching} watching"
+        return f"control: {who} · {watching} browser{'s' if watching != 1 else ''} watching"

@@ -15,6 +15,31 @@ from console.session import ClientSession
 
 TABS = (("Calibrate", CalibrationPanel), ("Tune", TuningPanel), ("Latency", MetricsPanel),
         ("Source", SourcePanel), ("Record", RecordingPanel), ("View", ViewPanel))
+PANEL_WIDTH_PX = 520  # wide enough for the tables and the tab row on one line
+# Every icon the panels use. viser reads each from a zip of ~5000 icons the first time (opening
+# the zip costs ~30 ms of the interpreter lock); reading them when the console starts, before
+# the loop runs, keeps that out of the first page load (tests/console check the list is whole).
+ICONS: tuple[str, ...] = (
+    "USER", "DEVICE_FLOPPY", "FOLDER_OPEN", "HAND_STOP", "PLAYER_RECORD", "PLAYER_STOP", "TRASH",
+    "DOWNLOAD", "PLUG", "ROUTE", "PLAYER_PLAY", "ROBOT", "CAMERA")
+
+
+def warm_icons() -> None:
+    """Read the panels' icons into viser's cache (see ICONS)."""
+    from viser._icons import svg_from_icon
+
+    for name in ICONS:
+        svg_from_icon(getattr(viser.Icon, name))
+
+
+def tab_order(calibrated: bool) -> tuple:
+    """Calibrate first while nobody is calibrated; once calibrated (by the server itself, a file
+    or another browser), Latency first and Calibrate after the others' daily work."""
+    if not calibrated:
+        return TABS
+    first = dict(TABS)
+    order = ("Latency", "Tune", "Source", "Record", "Calibrate", "View")
+    return tuple((label, first[label]) for label in order)
 
 
 def build_session(console, client: viser.ClientHandle) -> ClientSession:
@@ -23,10 +48,12 @@ def build_session(console, client: viser.ClientHandle) -> ClientSession:
     gui = client.gui
     gui.configure_theme(control_width="large", show_share_button=False, dark_mode=True,
                         brand_color=(28, 110, 190))
+    gui.main_panel.dock_right()
+    gui.main_panel.set_width(PANEL_WIDTH_PX)
     session.panels.append(HeaderPanel(session))
     tabs = gui.add_tab_group()
-    # No tab icons: with them the six tabs wrap onto two rows.
-    for label, panel in TABS:
+    calibrated = bool(console.loop.snapshot.status.get("calibrated"))
+    for label, panel in tab_order(calibrated):
         with tabs.add_tab(label):
             session.panels.append(panel(session))
     return session

@@ -24,11 +24,27 @@ from server.loop.snapshot import Snapshot
 
 LAYERS: tuple[str, ...] = ("robot", "floor", "operator", "targets")
 OPERATOR_RGB = (255, 140, 30)
+STALE_RGB = (120, 120, 120)  # the operator's figure when the stream is stale: the last pose
+HOLD_RGB = (224, 49, 49)
+LABEL_LIFT_M = np.array([0.0, 0.0, 0.35])  # labels this far above the head link [m]
 TARGET_RGB = (40, 200, 255)
 FLOOR_M = 30.0  # side of the drawn floor grid [m]
 BESIDE_M = np.array([0.0, 1.0, 0.0])  # where "beside the robot" draws the operator [m]
 # The operator's stick figure, as link index pairs (controller.links order).
 BONES = np.array([[0, 1], [1, 2], [1, 3], [0, 4], [0, 5]])
+
+
+@dataclass
+class SceneMarks:
+    """What the scene marks besides the poses, set by the console's refresh thread.
+
+    Attributes:
+        stale: The active stream is stale: the operator's figure shows its last pose, greyed.
+        recording: An episode is being recorded ("● REC" above the robot).
+    """
+
+    stale: bool = False
+    recording: bool = False
 
 
 @dataclass
@@ -96,6 +112,18 @@ class RobotScene:
             axes_length=0.08, axes_radius=0.004, visible=False)
         self._target_ghosts = _spheres(server, "/overlays/targets/ghosts", TARGET_RGB, 0.05,
                                        0.5)
+        self._operator_label = server.scene.add_label(
+            "/overlays/operator/label", "operator", anchor="bottom-center", visible=False)
+        # The robot's labels and the hold disc live under /overlays too: they move with the
+        # follow camera's shift like the other overlays.
+        self._robot_label = server.scene.add_label(
+            "/overlays/robot_label", "", anchor="bottom-center", visible=False)
+        disc = trimesh.creation.cylinder(radius=0.55, height=0.01, sections=48)
+        self._hold_disc = server.scene.add_mesh_simple(
+            "/overlays/hold_disc", disc.vertices, disc.faces, color=HOLD_RGB, opacity=0.45,
+            cast_shadow=False, receive_shadow=False, visible=False)
+        self._operator_rgb: tuple[int, int, int] | None = OPERATOR_RGB
+        self.marks = SceneMarks()
         self.apply_view()
         self.frames = 0
 
@@ -137,6 +165,16 @@ class RobotScene:
             return np.zeros(3)
         return -self.data.xpos[self.tracked].copy()
 
+    def can_draw(self, model: mujoco.MjModel) -> bool:
+        """Whether this scene draws `model`'s states: the same joints (qpos layout) and the same
+        geometry on the same bodies (a harness's mocap target without geometry may differ)."""
+        if model.nq != self.model.nq or model.ngeom != self.model.ngeom:
+            return False
+        shared = min(model.nbody, self.model.nbody)
+        geoms_on = model.geom_bodyid
+        return (bool(np.all(geoms_on == self.model.geom_bodyid)) and int(geoms_on.max()) < shared
+                and bool(np.array_equal(model.jnt_qposadr, self.model.jnt_qposadr)))
+
     def update(self, snapshot: Snapshot) -> bool:
         """Draw `snapshot`; False (nothing drawn) if its qpos does not fit this model."""
         if snapshot.qpos.shape != (self.model.nq,):
@@ -156,8 +194,35 @@ class RobotScene:
             self._operator_bones.visible = operator is not None
             self._place(snapshot.target_positions, snapshot.target_quats,
                         self._target_axes, self._target_ghosts)
+            self._mark(snapshot, operator)
         self.frames += 1
         return True
+
+    def _mark(self, snapshot: Snapshot, operator) -> None:
+        """Label the operator's figure (grey when stale) and mark a hold and a recording."""
+        marks = self.marks
+        rgb = STALE_RGB if marks.stale else OPERATOR_RGB
+        if rgb != self._operator_rgb:
+            self._operator_dots.batched_colors = np.tile(np.array(rgb, np.uint8), (6, 1))
+            self._operator_bones.colors = rgb
+            self._operator_rgb = rgb
+        if operator is not None:
+            self._operator_label.position = np.asarray(operator[1]) + LABEL_LIFT_M
+            self._operator_label.text = ("operator: stream stale, last pose" if marks.stale
+                                         else "operator")
+        self._operator_label.visible = operator is not None
+        hold = snapshot.safety in ("hold", "damped")
+        robot = self.data.xpos[self.tracked]
+        words = []
+        if hold:
+            words.append(f"⚠ {snapshot.safety.upper()}: press Resume")
+        if marks.recording:
+            words.append("● REC")
+        self._robot_label.text = " · ".join(words)
+        self._robot_label.position = robot + np.array([0.0, 0.0, 0.75])
+        self._robot_label.visible = bool(words)
+        self._hold_disc.position = (robot[0], robot[1], 0.005)
+        self._hold_disc.visible = hold
 
     @staticmethod
     def _place(positions, quats, axes, dots) -> None:

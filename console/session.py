@@ -29,6 +29,20 @@ log = logging.getLogger(__name__)
 
 OnOk = Callable[[Any], None]
 OnRefused = Callable[[str], None]
+# Notification titles in the panels' words, not the loop's class names.
+COMMAND_TITLES: dict[str, str] = {
+    "Calibrate": "Calibration", "SaveCalibration": "Save calibration",
+    "LoadCalibration": "Load calibration", "SetTuning": "Tuning", "SetSource": "Source",
+    "SetPolicy": "Policy", "SetMotion": "Synthetic motion", "Resume": "Resume",
+    "Recording": "Recording"}
+
+
+def command_title(command: Command) -> str:
+    """What the panels call `command` ("Tuning" for SetTuning)."""
+    name = type(command).__name__
+    if name == "Recording":
+        return f"Recording {getattr(command, 'action', '')}".strip()
+    return COMMAND_TITLES.get(name, name)
 
 
 class Panel:
@@ -113,7 +127,7 @@ class ClientSession:
 
     def _answer(self, command: Command, future: Future, on_ok: OnOk | None,
                 on_refused: OnRefused | None, quiet: bool) -> None:
-        name = type(command).__name__
+        name = command_title(command)
         try:
             result = future.result(timeout=self.console.cfg.command_timeout_s)
         except CommandRejected as exc:
@@ -150,9 +164,20 @@ def _safely(callback: Callable, value) -> None:
 
 
 def _short(result: Any, limit: int = 160) -> str:
+    """An answer in a line of words: "policy: ik, base mode: harness", never a Python repr."""
     if isinstance(result, dict):
-        text = ", ".join(f"{k}: {v}" for k, v in result.items()
+        text = ", ".join(f"{str(k).replace('_', ' ')}: {_plain(v)}" for k, v in result.items()
                          if isinstance(v, str | int | float | bool))
+    elif result is None:
+        text = "done"
     else:
-        text = str(result)
+        text = _plain(result)
     return text if len(text) <= limit else text[:limit - 1] + "…"
+
+
+def _plain(value: Any) -> str:
+    if isinstance(value, bool):
+        return "yes" if value else "no"
+    if isinstance(value, float):
+        return f"{value:.4g}"
+    return str(value)

@@ -54,7 +54,9 @@ def _export_in_background(root, report: dict) -> dict:
     def run() -> None:
         lower_current_thread()  # minutes of CPU (video): not at the server's real-time priority
         try:
-            result.update(export_lerobot(ExportCfg(out=out, root=Path(root)), progress=False))
+            result.update(export_lerobot(
+                ExportCfg(out=out, root=Path(root)), progress=False,
+                on_progress=lambda state: result.__setitem__("progress", state)))
             result["state"] = "done"
         except Exception as exc:  # noqa: BLE001 - reported in the status, never raised
             result.update(state="failed", error=f"{type(exc).__name__}: {exc}")

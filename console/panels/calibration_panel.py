@@ -9,6 +9,7 @@ import time
 
 import viser
 
+from console.countdown import countdown_html, measuring_html, result_html
 from console.format import calibration_markdown
 from console.session import Panel
 from server.loop import commands as cmd
@@ -24,8 +25,8 @@ class CalibrationPanel(Panel):
         super().__init__(session)
         gui, console = self.gui, session.console
         gui.add_markdown(POSE_TEXT)
-        image, how = console.picture
-        gui.add_image(image, label=f"the G1 in the calibration pose ({how})", format="jpeg",
+        image, _ = console.picture
+        gui.add_image(image, label="the G1 in the calibration pose", format="jpeg",
                       jpeg_quality=85)
         self.operator = gui.add_text("Operator", "", hint="the operator's name, used to save "
                                      "the calibration (letters, digits, _ - .)")
@@ -42,6 +43,8 @@ class CalibrationPanel(Panel):
             self.load = gui.add_button("Load", icon=viser.Icon.FOLDER_OPEN)
             self.load.on_click(self._load)
         self._counting = threading.Lock()
+        self._modal = None
+        self._overlay = None
 
     # ------------------------------------------------------------------ actions
     def _calibrate(self, event) -> None:
@@ -54,19 +57,56 @@ class CalibrationPanel(Panel):
     def _countdown(self) -> None:
         put = self.session.put
         try:
+            self._open_overlay()
             seconds = int(self.session.console.cfg.countdown_s)
-            for left in range(seconds, 0, -1):
+            for step, left in enumerate(range(seconds, 0, -1)):
                 put(self.button, "label", f"Calibrating in {left}…")
                 put(self.answer, "content", f"**{left}** — take the calibration pose and hold it")
+                self._overlay_shows(countdown_html(left, step))
                 time.sleep(1.0)
             put(self.button, "label", "Calibrating…")
+            self._overlay_shows(measuring_html())
             name = self.operator.value.strip() or None
         except Exception:
             self._counting_done()
+            self._close_overlay()
             raise
         # The answer (or the refusal) ends the countdown, on a console worker thread.
         self.session.send(cmd.Calibrate(operator=name), on_ok=self._calibrated,
                           on_refused=self._calibration_refused, quiet=True)
+
+    # ------------------------------------------------------------------ the overlay
+    def _open_overlay(self) -> None:
+        if self.session.closed:
+            return
+        try:
+            self._modal = self.session.client.gui.add_modal("Calibration")
+            with self._modal:
+                self._overlay = self.session.client.gui.add_html("")
+        except Exception:  # noqa: BLE001 - the browser may have gone; the countdown goes on
+            self._modal = self._overlay = None
+
+    def _overlay_shows(self, html: str) -> None:
+        if self._overlay is not None and not self.session.closed:
+            self._overlay.content = html
+
+    def _close_overlay(self, after_s: float = 0.0) -> None:
+        modal, self._modal, self._overlay = self._modal, None, None
+        if modal is None:
+            return
+
+        def close() -> None:
+            try:
+                modal.close()
+            except Exception:  # noqa: BLE001 - gone with its browser
+                pass
+
+        if after_s > 0:
+            timer = threading.Timer(after_s, close)
+            timer.daemon = True
+            timer.start()
+        else:
+            close()
 
     def _counting_done(self) -> None:
         if self._counting.locked():
@@ -75,6 +115,8 @@ class CalibrationPanel(Panel):
 
     def _calibrated(self, result: dict) -> None:
         self._counting_done()
+        self._overlay_shows(result_html(True, f"scale s = {result.get('scale', float('nan')):.3f}"))
+        self._close_overlay(after_s=1.5)
         self.session.put(self.answer, "content", "✔ calibrated")
         self.session.put(self.result, "content",
                          calibration_markdown(result, self.operator.value.strip() or None))
@@ -82,6 +124,8 @@ class CalibrationPanel(Panel):
 
     def _calibration_refused(self, message: str) -> None:
         self._counting_done()
+        self._overlay_shows(result_html(False, message))
+        self._close_overlay(after_s=4.0)
         self._refused(message)
 
     def _refused(self, message: str) -> None:

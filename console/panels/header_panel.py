@@ -1,12 +1,15 @@
-"""Above the tabs: the robot's state in one line, who holds control, and "Take control"."""
+"""Above the tabs, always in sight: the robot's state, policy and source health; who calibrated and
+when; recording (● REC and its time) and long work in progress; who holds control."""
 
 from __future__ import annotations
 
 import hmac
+import time
 
 import viser
 
-from console.format import status_line
+from console.control import browser_name
+from console.format import activity_line, calibration_line, status_line
 from console.session import Panel
 
 
@@ -15,6 +18,8 @@ class HeaderPanel(Panel):
         super().__init__(session)
         gui = self.gui
         self.state = gui.add_markdown("connecting…")
+        self.calibration = gui.add_markdown("")
+        self.activity = gui.add_markdown("")
         self.control = gui.add_markdown("control: …")
         self.token = None
         if session.console.token is not None:
@@ -35,15 +40,20 @@ class HeaderPanel(Panel):
         previous = console.arbiter.take(self.session.client_id)
         if previous is not None and previous != self.session.client_id:
             console.tell(previous, "Control taken",
-                         f"client {self.session.client_id} took control; your commands are "
-                         "refused until you take it back")
+                         f"{browser_name(self.session.client_id)} took control; your commands "
+                         "are refused until you take it back")
         self.session.notify("Control", "you hold control now")
         console.refresh_soon()
 
     def refresh(self, view) -> None:
         put = self.session.put
         snap = view.snapshot
-        put(self.state, "content", status_line(snap.safety, snap.safety_reason, view.status))
+        put(self.state, "content", status_line(snap.safety, snap.safety_reason, view.status,
+                                               view.health))
+        put(self.calibration, "content", calibration_line(view.status, snap.time_s, time.time()))
+        activity = activity_line(view.status)
+        put(self.activity, "content", activity)
+        put(self.activity, "visible", bool(activity))
         arbiter = self.session.console.arbiter
         put(self.control, "content", arbiter.describe(self.session.client_id))
         put(self.take, "disabled", self.session.in_control())

@@ -1,36 +1,18 @@
-"""Recording: start, stop and discard an episode with its task text, the episode list, export.
-
-The recorder (the recordings issue) answers `Recording` commands; until the loop supports them it
-refuses, and the refusal is shown like any other.
+"""Recording: start, stop and discard an episode with its task text, the recorder's state in words
+(● REC and the elapsed time), the episodes as a table, and the export with its progress.
 """
 
 from __future__ import annotations
 
 import viser
 
+from console.format import episodes_markdown, export_markdown, recorder_markdown
 from console.session import Panel
 from server.loop import commands as cmd
 
 ACTIONS = ("start", "stop", "discard", "export")
-
-
-def episodes_markdown(episodes: list | None, limit: int = 12) -> str:
-    """The newest episodes, one line each (dicts or plain names)."""
-    if episodes is None:
-        return "This server records no episodes yet."
-    if not episodes:
-        return "No episodes recorded yet."
-    lines = []
-    for episode in list(episodes)[-limit:][::-1]:
-        if isinstance(episode, dict):
-            name = episode.get("name") or episode.get("id") or episode.get("episode", "?")
-            task = episode.get("task", "")
-            length = episode.get("duration_s")
-            extra = f" · {length:.1f} s" if isinstance(length, int | float) else ""
-            lines.append(f"- **{name}** {task}{extra}")
-        else:
-            lines.append(f"- {episode}")
-    return "\n".join(lines)
+ANSWERS = {"start": "recording started", "stop": "episode saved", "discard": "episode discarded",
+           "export": "export started: progress below"}
 
 
 class RecordingPanel(Panel):
@@ -42,24 +24,44 @@ class RecordingPanel(Panel):
         icons = {"start": viser.Icon.PLAYER_RECORD, "stop": viser.Icon.PLAYER_STOP,
                  "discard": viser.Icon.TRASH, "export": viser.Icon.DOWNLOAD}
         colors = {"start": "red", "stop": None, "discard": "gray", "export": None}
+        hints = {"start": "start an episode (the task text goes with it)",
+                 "stop": "finish the episode and keep it", "discard": "drop the open episode",
+                 "export": "write every finished episode as one LeRobot v3.0 dataset "
+                           "(data/datasets/lerobot-<time>)"}
         for action in ACTIONS:
             button = gui.add_button(action.capitalize(), icon=icons[action],
-                                    color=colors[action])
+                                    color=colors[action], hint=hints[action])
             button.on_click(lambda _, a=action: self._send(a))
         self.answer = gui.add_markdown("")
         self.state = gui.add_markdown("")
+        self.export = gui.add_markdown("")
         with gui.add_folder("Episodes"):
             self.episodes = gui.add_markdown("")
+        self._export_state: str | None = None
 
     def _send(self, action: str) -> None:
+        self.session.put(self.answer, "content", "")
         self.session.send(cmd.Recording(action, task=self.task.value.strip()),
-                          on_ok=lambda r: self.session.put(self.answer, "content",
-                                                           f"✔ {action}: {r}"),
+                          on_ok=lambda r: self._done(action, r),
                           on_refused=lambda m: self.session.put(self.answer, "content",
                                                                 f"✖ **{action} refused:** {m}"))
 
+    def _done(self, action: str, result) -> None:
+        text = ANSWERS[action]
+        if action in ("start", "stop") and isinstance(result, dict) and result.get("episode"):
+            text += f" as **{result['episode']}**"
+        self.session.put(self.answer, "content", f"✔ {text}")
+
     def refresh(self, view) -> None:
-        recording = view.status.get("recording")
-        self.session.put(self.state, "content",
-                         f"Recorder: {recording}" if recording else "Recorder: idle")
+        status = view.status
+        self.session.put(self.state, "content", recorder_markdown(status.get("recording")))
+        export = status.get("export")
+        self.session.put(self.export, "content", export_markdown(export))
+        state = (export or {}).get("state")
+        if state != self._export_state:
+            if self._export_state == "exporting" and state == "done":
+                self.session.notify("Export done", f"dataset written to {export.get('out')}")
+            elif self._export_state == "exporting" and state == "failed":
+                self.session.notify("Export failed", str(export.get("error")), error=True)
+            self._export_state = state
         self.session.put(self.episodes, "content", episodes_markdown(view.episodes))

@@ -48,11 +48,15 @@ class SourcePanel(Panel):
                                            hint="the synthetic operator's motion (blended in)")
             self.set_motion = gui.add_button("Set motion", icon=viser.Icon.ROUTE)
             self.set_motion.on_click(self._set_motion)
+            self.motion_note = gui.add_markdown("")
             self.replay_file = gui.add_text("Replay file", "", hint="a replay recording to "
                                             "stream as the operator")
             self.replay = gui.add_button("Replay", icon=viser.Icon.PLAYER_PLAY, disabled=True,
                                          hint="needs a server that takes replay:FILE sources")
             self.replay.on_click(self._replay)
+        self._source_shown: str | None = None
+        self._motion_shown: str | None = None
+        self._policy_shown: str | None = None
         with gui.add_folder("Policy"):
             self.policy_now = gui.add_markdown("")
             choices = _policy_choices()
@@ -104,7 +108,12 @@ class SourcePanel(Panel):
                 self.session.notify("Policy", f"enter the {policy}'s {argument} first",
                                     error=True)
                 return
-        self.session.send(cmd.SetPolicy(policy))
+        self.session.put(self.policy_now, "content",
+                         f"⏳ switching to **{policy}**: building it off the loop (up to ~30 s "
+                         "the first time); the robot restarts standing")
+        self.session.send(cmd.SetPolicy(policy), on_ok=lambda r: self.session.notify(
+            "Policy", f"now running {r.get('policy', policy) if isinstance(r, dict) else policy}"),
+            quiet=True)
 
     def refresh(self, view) -> None:
         put = self.session.put
@@ -113,9 +122,40 @@ class SourcePanel(Panel):
         seen = ", ".join(f"**{s}** (active)" if s == active else s for s in view.sources)
         put(self.sources, "content", f"Sources seen: {seen or 'none yet'}")
         put(self.source, "options", tuple(view.sources) or (NO_SOURCE,))
-        put(self.replay, "disabled", not view.replay_supported)
-        put(self.policy_now, "content", f"Policy **{status.get('policy', '?')}**, base mode "
-                                        f"**{status.get('base_mode', '?')}** (set by the policy)")
+        # The dropdowns show what is in force whenever it changes (here, elsewhere, at start);
+        # in between they keep what the operator picked, not yet applied.
+        if active and active != self._source_shown and active in view.sources:
+            self.session.forget(self.source, "value")
+            put(self.source, "value", active)
+            self._source_shown = active
+        motion = status.get("motion")
+        synthetic = active == "synthetic"
+        if motion and motion != self._motion_shown and motion in self.motion.options:
+            self.session.forget(self.motion, "value")
+            put(self.motion, "value", motion)
+            self._motion_shown = motion
+        put(self.motion, "disabled", not synthetic)
+        put(self.set_motion, "disabled", not synthetic)
+        put(self.motion_note, "content", "" if synthetic else
+            f"The synthetic motion is not in use: the source is **{active or 'none'}**.")
+        policy = str(status.get("policy", ""))
+        name = policy.split(":", 1)[0]
+        if name and policy != self._policy_shown and name in self.policy.options:
+            self.session.forget(self.policy, "value")
+            put(self.policy, "value", name)
+            if ":" in policy:
+                self.session.forget(self.checkpoint, "value")
+                put(self.checkpoint, "value", policy.split(":", 1)[1])
+            self._policy_shown = policy
+        preparing = [p for p in (status.get("commands") or {}).get("preparing", ())
+                     if p.startswith("policy ")]
+        if preparing:
+            put(self.policy_now, "content", f"⏳ switching to **{preparing[0][7:]}**: building "
+                "it off the loop; the robot restarts standing")
+        else:
+            put(self.policy_now, "content", f"Policy **{policy or '?'}**, base mode "
+                                            f"**{status.get('base_mode', '?')}** (set by the "
+                                            "policy)")
         snap = view.snapshot
         reason = f": {snap.safety_reason}" if snap.safety_reason else ""
         engage = status.get("engage") or {}

@@ -9,9 +9,11 @@ the bound, not in control) changes nothing, and the fields return to the values 
 from __future__ import annotations
 
 import math
+import threading
 
 import viser
 
+from console.panels.metrics_panel import stream_rate_hz
 from console.session import Panel
 from console.theory_readout import THEORY_OMEGA, tuning_markdown
 from server.loop import commands as cmd
@@ -26,6 +28,19 @@ FIELDS: tuple[tuple[str, str, float, str], ...] = (
     ("eta_waist", "η waist", 0.01, "velocity feedforward ratio of the waist yaw"),
 )
 INDIRECT_TEXT = "ankles, waist roll and pitch (driven through linkages)"
+# The panel's own names for the fields, in messages too.
+LABELS: dict[str, str] = {"omega_n": "ω_n", "zeta": "ζ", "eta_arms": "η arms",
+                          "eta_legs": "η legs", "eta_waist": "η waist",
+                          "eta_indirect": "η indirect"}
+
+
+def _number(value) -> float | None:
+    """A field's value as a finite float, None for a blank or garbage entry."""
+    try:
+        number = float(value)
+    except (TypeError, ValueError):
+        return None
+    return number if math.isfinite(number) else None
 
 
 def in_force(tuning: dict) -> dict[str, float]:
@@ -56,6 +71,7 @@ class TuningPanel(Panel):
         start = in_force(session.console.loop.tuning.as_dict())
         for name, label, step, hint in FIELDS:
             self.inputs[name] = gui.add_number(label, start[name], step=step, hint=hint)
+            self.inputs[name].on_update(lambda event, n=name: self._edited(event, n))
         with gui.add_folder("Indirect drives", expand_by_default=False):
             self.indirect = gui.add_text("η indirect", indirect_label(start["eta_indirect"]),
                                          disabled=True, hint=INDIRECT_TEXT)
@@ -68,22 +84,41 @@ class TuningPanel(Panel):
         self.theory = gui.add_markdown("")
         self._shown_in_force: dict[str, float] | None = None
 
+    def _edited(self, event, name: str) -> None:
+        if event.client is None:  # set by refresh, not typed
+            return
+        if _number(event.target.value) is None:
+            self.session.put(self.answer, "content",
+                             f"✖ **{LABELS[name]}** is not a number: type a value, then *Apply*")
+
     def _clicked(self, event) -> None:
+        current = in_force(self.session.console.loop.tuning.as_dict())
         if event.target.value == "Revert":
-            self._show(in_force(self.session.console.loop.tuning.as_dict()), force=True)
+            self._show(current, force=True)
             self.session.put(self.answer, "content", "reverted to the values in force")
             return
-        current = in_force(self.session.console.loop.tuning.as_dict())
-        changes = staged_changes({n: float(h.value) for n, h in self.inputs.items()}, current)
-        if not changes:
-            self.session.notify("Tuning", "nothing to apply: the values are those in force")
+        typed = {n: _number(h.value) for n, h in self.inputs.items()}
+        bad = [LABELS[n] for n, v in typed.items() if v is None]
+        if bad:
+            self._show(current, force=True)
+            self.session.put(self.answer, "content",
+                             f"✖ **not a number:** {', '.join(bad)} — nothing changed; the "
+                             "fields show the values in force again")
             return
+        changes = staged_changes({n: float(v) for n, v in typed.items() if v is not None},
+                                 current)
+        if not changes:
+            self._show(current, force=True)
+            self.session.put(self.answer, "content",
+                             "nothing to apply: the fields hold the values in force")
+            return
+        self.session.put(self.answer, "content", "⏳ applying…")
         self.session.send(cmd.SetTuning(**changes), on_ok=lambda r: self._applied(changes, r),
                           on_refused=self._refused, quiet=True)
 
     def _applied(self, changes: dict[str, float], result: dict) -> None:
         self._show(in_force(result), force=True)
-        text = ", ".join(f"{n.replace('_', ' ')} {v:g}" for n, v in changes.items())
+        text = ", ".join(f"{LABELS[n]} = {v:g}" for n, v in changes.items())
         self.session.put(self.answer, "content", f"✔ applied: {text}")
         self.session.notify("Tuning applied", text)
 
@@ -97,15 +132,34 @@ class TuningPanel(Panel):
         for name, handle in self.inputs.items():
             if force:
                 self.session.forget(handle, "value")
-            self.session.put(handle, "value", values[name])
+                # viser sends nothing when the value it holds is unchanged, yet the browser
+                # may show something else (a field of garbage that never became a number, which
+                # the browser never sent): send another value first, the right one a moment
+                # later (sent together, the browser's React merges them into no change).
+                handle.value = values[name] + 1.0
+            else:
+                self.session.put(handle, "value", values[name])
+        if force:
+            timer = threading.Timer(0.3, self._put_values, args=(values,))
+            timer.daemon = True
+            timer.start()
         self.session.put(self.indirect, "value", indirect_label(values["eta_indirect"]))
         self._shown_in_force = values
+
+    def _put_values(self, values: dict[str, float]) -> None:
+        for name, handle in self.inputs.items():
+            self.session.forget(handle, "value")
+            self.session.put(handle, "value", values[name])
 
     def refresh(self, view) -> None:
         current = in_force(view.tuning)
         if current != self._shown_in_force:
             # Changed elsewhere (API, another browser): show what is in force now.
             self._show(current, force=True)
-        measured = (view.status.get("latency") or {}).get("control_delay_ms")
-        self.session.put(self.theory, "content",
-                         tuning_markdown(view.tuning, measured, THEORY_OMEGA))
+        latency = view.status.get("latency") or {}
+        console = self.session.console
+        self.session.put(self.theory, "content", tuning_markdown(
+            view.tuning, latency.get("control_delay_ms"), THEORY_OMEGA,
+            measured_e2e_ms=latency.get("e2e_ms"), stream_rate_hz=stream_rate_hz(view),
+            since_change_s=console.since_tuning_change_s(), window_s=console.latency_window_s,
+            velocity=console.theory_velocity))

@@ -18,6 +18,7 @@ import json
 import os
 import shutil
 import sys
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
@@ -130,9 +131,14 @@ def _index_columns(start: int, timestamps: np.ndarray, episode: int, task: int,
             "task_index": np.full(n, task, np.int64)}
 
 
-def export_lerobot(cfg: ExportCfg, progress: bool = True) -> dict:
+def export_lerobot(cfg: ExportCfg, progress: bool = True,
+                   on_progress: Callable[[dict], None] | None = None) -> dict:
     """Write the dataset; returns a summary (out, episodes, frames, fps, tasks, video,
-    joint_naming, and `gaps`: {episode id: ticks missing} for the episodes with gaps)."""
+    joint_naming, and `gaps`: {episode id: ticks missing} for the episodes with gaps).
+
+    `progress` shows a bar on stderr; `on_progress` (e.g. the server's status) is called with
+    {"episode" (1-based), "episodes", "stage" ("writing data" or "rendering video"),
+    "frames_done", "frames_total"} as the export goes."""
     from tqdm import tqdm
 
     if cfg.joint_naming not in JOINT_NAMINGS:
@@ -161,11 +167,12 @@ def export_lerobot(cfg: ExportCfg, progress: bool = True) -> dict:
         episode_rows, episode_stats, records = [], [], []
         data = DataFiles(tmp, schema, cfg)
         total = sum(r.num_ticks for r in readers)
-        bar = tqdm(total=total, unit="frame", desc="export", disable=not progress,
-                   file=sys.stderr)
+        bar = _Progress(tqdm(total=total, unit="frame", desc="export", disable=not progress,
+                             file=sys.stderr), on_progress, episodes=len(readers), total=total)
         offset = 0
         video_file = (0, 0)
         for index, reader in enumerate(readers):
+            bar.stage(index + 1, "writing data")
             task = tasks.setdefault(reader.task, len(tasks))
             chunk, file = data.begin_episode()
             stats, summary = _export_episode(reader, index, task, offset, fps, order, data,
@@ -181,6 +188,7 @@ def export_lerobot(cfg: ExportCfg, progress: bool = True) -> dict:
 
                 path = tmp / VIDEO_PATH.format(video_key=VIDEO_KEY, chunk_index=video_file[0],
                                                file_index=video_file[1])
+                bar.stage(index + 1, "rendering video")
                 video = render_episode_video(reader.folder, path, width=width, height=height,
                                              fps=fps, vcodec=cfg.vcodec, progress=progress)
                 stats[VIDEO_KEY] = {k: np.asarray(v) for k, v in video["stats"].items()}
@@ -243,3 +251,27 @@ def _export_episode(reader, index, task, offset, fps, order, data, schema, featu
     return {k: s.result() for k, s in stats.items()}, first.summary
 
 
+class _Progress:
+    """The export's tqdm bar that also tells `on_progress` (a status reader) how far it is."""
+
+    def __init__(self, bar, on_progress: Callable[[dict], None] | None, *, episodes: int,
+                 total: int) -> None:
+        self.bar, self.on_progress = bar, on_progress
+        self.state = {"episode": 0, "episodes": episodes, "stage": "writing data",
+                      "frames_done": 0, "frames_total": total}
+
+    def stage(self, episode: int, stage: str) -> None:
+        self.state.update(episode=episode, stage=stage)
+        self._tell()
+
+    def update(self, n: int) -> None:
+        self.bar.update(n)
+        self.state["frames_done"] += n
+        self._tell()
+
+    def close(self) -> None:
+        self.bar.close()
+
+    def _tell(self) -> None:
+        if self.on_progress is not None:
+            self.on_progress(dict(self.state))

@@ -137,9 +137,100 @@ def _set_scheduling(realtime: bool, priority: int) -> str:
     return "fifo" if realtime else "normal"
 
 
+def _misses_during(server, clock: _TickClock, action, after_s: float) -> dict:
+    """Missed deadlines and the longest tick gap from `action()` until `after_s` after it
+    returned (the event and its aftermath)."""
+    loop = server.loop
+    before = dict(misses=loop.deadline_misses, stalls=loop.stalls, ticks=loop.ticks)
+    first = len(clock.wall_ns)
+    started = time.monotonic()
+    answer = action()
+    took = time.monotonic() - started
+    time.sleep(after_s)
+    intervals = np.diff(np.array(clock.wall_ns[first:], dtype=float)) * 1e-6
+    return {"deadline_misses": loop.deadline_misses - before["misses"],
+            "stalls": loop.stalls - before["stalls"], "ticks": loop.ticks - before["ticks"],
+            "action_s": round(took, 2), "after_s": after_s,
+            "longest_tick_gap_ms": round(float(intervals.max()), 1) if intervals.size else None,
+            **({"answer": answer} if isinstance(answer, dict) else {})}
+
+
+class _PageInChild:
+    """A headless Chromium showing the console, driven from a child process (`python -m
+    console.browser`) at normal priority: what a real operator's browser costs the server, without
+    Playwright's in-process work."""
+
+    def __init__(self, url: str) -> None:
+        import subprocess
+        import sys
+
+        from server.app.scheduling import normal_priority
+
+        with normal_priority():
+            self.child = subprocess.Popen([sys.executable, "-m", "console.browser", url],
+                                          stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                                          text=True)
+
+    def wait_loaded(self, timeout_s: float = 180.0) -> None:
+        import select
+
+        ready, _, _ = select.select([self.child.stdout], [], [], timeout_s)
+        line = self.child.stdout.readline() if ready else ""
+        if line.strip() != "loaded":
+            self.close()
+            raise RuntimeError("the console did not load in the child browser")
+
+    def close(self) -> None:
+        try:
+            self.child.stdin.close()
+            self.child.wait(timeout=30)
+        except Exception:  # noqa: BLE001 - a benchmark's browser: kill what is left
+            self.child.kill()
+
+
+def run_console_events(server, clock: _TickClock, *, repeats: int = 3,
+                       after_s: float = 5.0) -> dict:
+    """The two moments the console used to cost the loop most: a browser loading the page and a
+    policy switch with the page open. `repeats` of each (a fresh browser each load); per repeat
+    the missed deadlines from the start of the event until `after_s` after it finished."""
+    from server.loop import commands as cmd
+
+    loads, switches = [], []
+    pages: list[_PageInChild] = []
+
+    def load() -> None:
+        pages.append(_PageInChild(server.console.url))
+        pages[-1].wait_loaded()
+
+    for _ in tqdm(range(repeats), desc="page loads", leave=False):
+        _resume(server.loop)
+        if pages:
+            pages[-1].close()
+            time.sleep(2.0)
+        loads.append(_misses_during(server, clock, load, after_s))
+    page = pages[-1] if pages else None
+    try:
+        for policy in tqdm((["loco-ik", "ik"] * repeats)[:repeats], desc="policy switches",
+                           leave=False):
+            _resume(server.loop)
+            before = server.loop.policy.name
+            switches.append({"from": before, "to": policy, **_misses_during(
+                server, clock, lambda p=policy: server.loop.submit(cmd.SetPolicy(p)).result(
+                    timeout=120.0), after_s)})
+    finally:
+        if page is not None:
+            page.close()
+    return {"page_load": loads, "policy_switch": switches,
+            "page_load_misses_median": float(np.median([r["deadline_misses"] for r in loads])),
+            "policy_switch_misses_median": float(np.median([r["deadline_misses"]
+                                                            for r in switches]))}
+
+
 def run_console_benchmark(duration_s: float = 30.0, timestep: float = 0.001,
-                          settle_s: float = 5.0, priority: int = 20) -> dict:
-    """Both phases; returns the JSON-able result."""
+                          settle_s: float = 5.0, priority: int = 20,
+                          events_only: bool = False) -> dict:
+    """Both phases and the events (page load, policy switch); returns the JSON-able result.
+    `events_only` skips the phases (a quick before/after of the events)."""
     from playwright.sync_api import sync_playwright
 
     from console.browser import descendants, launch_chromium, wait_for_console
@@ -167,6 +258,9 @@ def run_console_benchmark(duration_s: float = 30.0, timestep: float = 0.001,
                                  "phase_s": duration_s, "cpus": os.cpu_count()},
                       "note": NOTE, "scheduling": server.scheduling.as_dict()}
             realtime = server.scheduling.policy == "fifo"
+            if events_only:
+                result["events"] = run_console_events(server, clock)
+                return result
             if realtime:
                 _set_scheduling(False, priority)
                 result["no_client_normal_priority"] = _phase(server, clock, duration_s,
@@ -200,6 +294,7 @@ def run_console_benchmark(duration_s: float = 30.0, timestep: float = 0.001,
                 result["one_browser_view_paused"] = _phase(server, clock, duration_s,
                                                            "view paused", extra_pids=pids)
                 browser.close()
+            result["events"] = run_console_events(server, clock)
         finally:
             server.stop()
     return result

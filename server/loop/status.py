@@ -82,12 +82,15 @@ class LoopStatus:
         }
 
     def command_stats(self) -> dict:
-        """Commands answered, those still prepared off the loop thread, and the wall time the
+        """Commands answered, those still prepared off the loop thread (`preparing`: each in a
+        few words, e.g. "policy loco-ik"), and the wall time the
         loop spent applying commands in a tick that applied any (last, median of the last
         512, max) [ms]: I/O and heavy construction run elsewhere, so this stays well under a
         policy period."""
         times = list(self.command_times_ms)
         return {"applied": self.commands_applied, "in_flight": len(self._in_flight),
+                "preparing": [describe_command(item.pending.command)
+                              for item in list(self._in_flight)],
                 "last_ms": times[-1] if times else None,
                 "median_ms": float(np.median(times)) if times else None,
                 "max_ms": self.command_time_max_ms}
@@ -110,6 +113,15 @@ class LoopStatus:
             operator_positions=None if frame is None else frame.positions,
             operator_quats=None if frame is None else frame.quats,
             safety=self.safety.state, safety_reason=self.safety.reason, status=status)
+
+
+def describe_command(command) -> str:
+    """A command being prepared, in a few words ("policy loco-ik", "source replay:walk.npz")."""
+    for attr, label in (("policy", "policy"), ("source", "source"), ("name", "calibration")):
+        value = getattr(command, attr, None)
+        if isinstance(value, str):
+            return f"{label} {value}"
+    return type(command).__name__
 
 
 def calibration_summary(calibration: MappingCalibration) -> dict:

@@ -60,18 +60,18 @@ def validate(tuning: Tuning) -> None:
     """Raise CommandRejected, saying what is wrong, unless `tuning` is admissible."""
     low, high = OMEGA_N_RANGE
     if not np.isfinite(tuning.omega_n) or not (low <= tuning.omega_n <= high):
-        raise CommandRejected(f"omega_n must be within [{low}, {high}] rad/s, got "
-                              f"{tuning.omega_n}")
+        raise CommandRejected(f"ω_n = {tuning.omega_n:g} rad/s is outside the allowed "
+                              f"{low:g}–{high:g} rad/s")
     if not np.isfinite(tuning.zeta) or not (0.3 <= tuning.zeta <= 3.0):
-        raise CommandRejected(f"zeta must be within [0.3, 3], got {tuning.zeta}")
+        raise CommandRejected(f"ζ = {tuning.zeta:g} is outside the allowed 0.3–3")
     bound = tuning.eta_bound
     values = {**tuning.eta_by_group, "indirect": tuning.eta_indirect}
     for group, value in values.items():
         if not np.isfinite(value) or value < 0.0:
-            raise CommandRejected(f"eta ({group}) must be within [0, {bound:.3f}], got {value}")
+            raise CommandRejected(f"η {group} = {value:g} is outside the allowed 0–{bound:.3f}")
         if value > bound + 1e-12:
             raise CommandRejected(
-                f"η ({group}) = {value:g} exceeds the bound 1 − ω_n Δt / (4ζ) = {bound:.3f} "
+                f"η {group} = {value:g} exceeds the bound 1 − ω_n Δt / (4ζ) = {bound:.3f} "
                 f"(ω_n {tuning.omega_n:g} rad/s, ζ {tuning.zeta:g}, Δt "
                 f"{1e3 * tuning.policy_period_s:g} ms): lower η or ω_n, or raise ζ")
 

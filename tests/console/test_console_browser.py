@@ -1,18 +1,22 @@
 """The console in a real headless Chromium against a real running server (zenoh on loopback, the
-loop thread, the API): calibrate, tune η, an out-of-range ω_n refused, changes made elsewhere
-shown. Who holds control among several browsers is tested on the arbiter
-(tests/console/test_console_control.py): a second page here loaded in 26-52 s and in one CI run
-of three not within 240 s.
+loop thread, the API): calibrate under the countdown overlay, tune η, an out-of-range ω_n and a
+field of garbage refused, changes made elsewhere shown, a recording with its ● REC indicator and
+an export to completion, no Python repr anywhere in the page, and the live plots drawing their
+lines (read from the plots' canvases in the page). Who holds control among several browsers is
+tested on the arbiter (tests/console/test_console_control.py): a second page here loaded in
+26-52 s and in one CI run of three not within 240 s.
 
 Software WebGL makes every page action take seconds here while the 3D view draws, so this is one
 test function that walks the operator's path with the page's canvases hidden (the panels are plain
 DOM and work the same), then shows them and checks that the 3D view follows the loop. With
-EXTREMCONTROL_SCREENSHOT=docs/img/console.png it refreshes the README's screenshot.
+EXTREMCONTROL_SCREENSHOT=docs/img/console.png it refreshes the README's screenshot, and the
+panel's picture per tab next to it (docs/img/console-<tab>.png).
 """
 
 from __future__ import annotations
 
 import os
+import re
 import socket
 import time
 from pathlib import Path
@@ -29,9 +33,12 @@ from console.browser import (  # noqa: E402
     field,
     hide_canvases,
     launch_chromium,
+    plot_pixels,
     show_canvases,
     wait_for_console,
 )
+from console.layout import PANEL_WIDTH_PX, TABS  # noqa: E402
+from console.panels.metrics_panel import LATENCY_COLOURS, TRACKING_COLOURS  # noqa: E402
 from server.app.headless import OperatorCfg  # noqa: E402
 from server.app.runtime import ServeCfg, TeleopServer  # noqa: E402
 from server.io.zenoh_config import ZenohCfg, free_tcp_endpoint  # noqa: E402
@@ -80,6 +87,18 @@ def _status(api) -> dict:
     return api.get("/api/status").json()
 
 
+def _rgb(hex_colour: str) -> tuple[int, int, int]:
+    return tuple(int(hex_colour[i:i + 2], 16) for i in (1, 3, 5))  # type: ignore[return-value]
+
+
+def _no_python_repr(page) -> None:
+    """No text of the page is a Python dict or None printed raw."""
+    text = page.inner_text("body")
+    for repr_mark in ("{'", "None}", "None,", "': "):
+        assert repr_mark not in text, f"{repr_mark!r} in the page: " + text[
+            max(0, text.find(repr_mark) - 80):text.find(repr_mark) + 80]
+
+
 def test_operator_calibrates_tunes_and_is_refused_out_of_range(served, tmp_path):
     server, api = served
     assert server.console.url.startswith("http://127.0.0.1:")  # loopback unless told otherwise
@@ -95,11 +114,17 @@ def test_operator_calibrates_tunes_and_is_refused_out_of_range(served, tmp_path)
 
         # The live pose check says the operator (holding the pose) is ready, before any click.
         expect(page.get_by_text("ready to calibrate")).to_be_visible()
-        # Calibrate: the countdown, then the loop's answer with the measured anthropometrics.
+        # The header says that nobody calibrated yet, and what to do.
+        expect(page.get_by_text("not calibrated", exact=True)).to_be_visible()
+        # Calibrate: the countdown on the button and in an overlay over the page, then the
+        # loop's answer with the measured anthropometrics; the overlay closes by itself.
         field(page, "Operator").fill("alice")
         page.get_by_role("button", name="Calibrate").click()
         expect(page.get_by_text("Calibrating in")).to_be_visible()
-        expect(page.get_by_text("✔ calibrated")).to_be_visible(timeout=2 * T)
+        expect(page.get_by_role("dialog")).to_contain_text("take the calibration pose")
+        expect(page.get_by_text("✔ calibrated", exact=True).first).to_be_visible(timeout=2 * T)
+        expect(page.get_by_role("dialog")).to_have_count(0, timeout=T)
+        expect(page.get_by_text("✔ calibrated: alice")).to_be_visible()  # the header
         status = _status(api)
         assert status["calibrated"] and status["calibration_name"] == "alice"
         # The panel shows the same scale the server computed (3 decimals).
@@ -118,8 +143,17 @@ def test_operator_calibrates_tunes_and_is_refused_out_of_range(served, tmp_path)
         omega = page.get_by_label("ω_n (rad/s)")
         omega.fill("100")
         page.get_by_role("button", name="Apply").click()
-        expect(page.get_by_text("omega_n must be within").first).to_be_visible()
+        expect(page.get_by_text("ω_n = 100 rad/s is outside the allowed").first).to_be_visible()
         expect(omega).to_have_value("10")
+        assert api.get("/api/tuning").json() == tuning
+        # Garbage in ζ: Apply answers in the panel (whatever the field kept of it), the field
+        # shows the value in force again, the previous refusal is gone, nothing changes.
+        zeta = page.get_by_label("ζ", exact=True)
+        zeta.fill("abc")
+        page.get_by_role("button", name="Apply").click()
+        expect(page.get_by_text(re.compile("not a number|nothing to apply"))).to_be_visible()
+        expect(page.get_by_text(re.compile("refused: .*outside the allowed"))).to_have_count(0)
+        expect(zeta).to_have_value("1")
         assert api.get("/api/tuning").json() == tuning
 
         # A change made elsewhere (the API) shows in the panel.
@@ -131,10 +165,51 @@ def test_operator_calibrates_tunes_and_is_refused_out_of_range(served, tmp_path)
         page.get_by_label("Synthetic motion").click()
         page.get_by_role("option", name="reciprocate").click()
         page.get_by_role("button", name="Set motion").click()
-        expect(page.get_by_text("SetMotion: done").first).to_be_visible()
+        expect(page.get_by_text("Synthetic motion: done").first).to_be_visible()
         if server.loop.safety.state in ("hold", "damped"):
             page.get_by_role("button", name="Resume").click()
             expect(page.get_by_text("Safety running")).to_be_visible()
+        _no_python_repr(page)
+
+        # Record: ● REC in the header while recording, the episode in the table after Stop,
+        # and the export's completion with its path.
+        page.get_by_role("tab", name="Record").click()
+        field(page, "Task").fill("wave")
+        page.get_by_role("button", name="Start").click()
+        expect(page.get_by_text("● REC").first).to_be_visible()
+        _no_python_repr(page)
+        time.sleep(2.0)
+        page.get_by_role("button", name="Stop").click()
+        expect(page.get_by_text("✔ episode saved")).to_be_visible()
+        expect(page.get_by_text("● REC")).to_have_count(0)
+        expect(page.get_by_role("cell", name="wave")).to_be_visible()
+        page.get_by_role("button", name="Export").click()
+        expect(page.get_by_text("✔ exported")).to_be_visible(timeout=2 * T)
+        out = _status(api)["export"]["out"]
+        assert (Path(out) / "meta" / "info.json").is_file()
+        _no_python_repr(page)
+
+        # The live plots: after ~40 s of motion on the Latency tab both have drawn both of their
+        # lines, found by their colours in the plots' own canvases.
+        page.get_by_role("tab", name="Latency").click()
+        show_canvases(page)
+        hide_canvases(page, keep_plots=True)
+        time.sleep(40.0)
+        pixels = plot_pixels(page, [_rgb(c) for c in LATENCY_COLOURS + TRACKING_COLOURS])
+        assert len(pixels) == 2, pixels
+        latency_lines, tracking_lines = pixels[0][:2], pixels[1][2:]
+        assert min(latency_lines) > 50 and min(tracking_lines) > 50, pixels
+        _no_python_repr(page)
+        shots = Path(SCREENSHOT).parent if SCREENSHOT else tmp_path
+        for label, _ in TABS:  # the panel alone, one picture per tab
+            page.get_by_role("tab", name=label).click()
+            time.sleep(1.5)
+            dismiss_notifications(page)
+            size = page.viewport_size
+            page.screenshot(path=str(shots / f"console-{label.lower()}.png"), clip={
+                "x": size["width"] - PANEL_WIDTH_PX - 10, "y": 0,
+                "width": PANEL_WIDTH_PX + 10, "height": size["height"]})
+            _no_python_repr(page)
         # The README's picture, with the latency panel and its plots.
         page.get_by_role("tab", name="Latency").click()
         if not SCREENSHOT:  # software WebGL's cost grows with the pixels it draws

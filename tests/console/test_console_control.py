@@ -14,7 +14,7 @@ def test_the_first_browser_gets_control_and_later_ones_watch():
     assert arbiter.connect(4) is False
     assert arbiter.holder == 3
     arbiter.check(3)
-    with pytest.raises(NotInControl, match="client 3 holds control"):
+    with pytest.raises(NotInControl, match="browser 4 holds control"):
         arbiter.check(4)
 
 
@@ -24,7 +24,7 @@ def test_take_control_moves_it_and_names_the_previous_holder():
     arbiter.connect(2)
     assert arbiter.take(2) == 1
     arbiter.check(2)
-    with pytest.raises(NotInControl, match="client 2"):
+    with pytest.raises(NotInControl, match="browser 3"):
         arbiter.check(1)
 
 
@@ -62,8 +62,8 @@ def test_everyone_sees_who_holds_control_and_only_the_holder_reads_you():
     arbiter = ControlArbiter()
     arbiter.connect(3)
     arbiter.connect(7)
-    assert arbiter.describe(3) == "control: client 3 (you) · 2 watching"
-    assert arbiter.describe(7) == "control: client 3 · 2 watching"
+    assert arbiter.describe(3) == "control: browser 4 (you) · 2 browsers watching"
+    assert arbiter.describe(7) == "control: browser 4 · 2 browsers watching"
     arbiter.disconnect(3)
     assert arbiter.describe(7).startswith("control: nobody")
 

@@ -128,12 +128,40 @@ def test_the_console_redraws_a_simulation_the_loop_rebuilt():
         assert future.result(timeout=1.0)["policy"] == "ik" and loop.sim is not sim
         console._render(loop.snapshot)
         assert console.scene is first and first.frames == frames + 1
-        # Another base mode is another model: the scene is rebuilt for it.
+        # The free base is another model, with the harness's mocap target gone but the same
+        # joints and geometry: the drawn robot stays (no mesh reload for the browsers) and
+        # draws the new model's state, checked against MuJoCo's kinematics of its qpos.
         future = loop.submit(cmd.SetPolicy("loco-ik"))
         loop.tick()
         assert future.result(timeout=5.0)["base_mode"] == "free"
         console._render(loop.snapshot)
-        assert console.scene is not first and console.scene.source_model is loop.sim.model
-        assert console.scene.frames == 1 and console.render_ms
+        assert console.scene is first and first.source_model is loop.sim.model
+        expected = mujoco.MjData(loop.sim.model)
+        expected.qpos[:] = loop.snapshot.qpos
+        mujoco.mj_kinematics(loop.sim.model, expected)
+        shift = -expected.xpos[first.tracked]  # the follow camera keeps the pelvis at 0
+        groups = [g for g in first._mj._mesh_groups if g.handle.visible]
+        for group in groups:
+            np.testing.assert_allclose(group.handle.batched_positions,
+                                       expected.xpos[group.body_ids] + shift, atol=1e-5)
+        # A fixed base has other joints (no floating base): that scene cannot draw it.
+        from sim.model import G1ModelCfg, build_g1_model
+
+        assert first.can_draw(loop.sim.model)
+        assert not first.can_draw(build_g1_model(G1ModelCfg(base_mode="fixed")))
     finally:
         console.stop()
+
+
+def test_every_icon_the_panels_use_is_warmed_at_start():
+    """An icon missing from console.layout.ICONS would be read from viser's zip during the
+    first page load, holding the interpreter lock from the loop (the page-load stall)."""
+    import re
+    from pathlib import Path
+
+    from console.layout import ICONS
+
+    used = set()
+    for source in Path("console").rglob("*.py"):
+        used |= set(re.findall(r"viser\.Icon\.([A-Z_]+)", source.read_text()))
+    assert used and used <= set(ICONS), sorted(used - set(ICONS))

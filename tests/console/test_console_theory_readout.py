@@ -57,3 +57,21 @@ def test_markdown_shows_the_measured_delay_or_a_dash():
     assert "| arms | 0.90 | 30.0 ms | 20.0 ms | 42.4 ms |" in text
     assert "**–**" in tuning_markdown(Tuning().as_dict(), None)
     assert fmt_ms(float("nan")) == "–"
+
+
+def test_predicted_end_to_end_is_the_held_loop_plus_half_a_stream_period():
+    """With q̇_t sampled from the stream both paths are held alike, so the held loop's delay is
+    H(s)'s own plus exactly half the policy period (controller/theory.py); the newest sample is
+    on average half a stream period old at a tick. Expected from those two terms alone."""
+    from console.theory_readout import predicted_end_to_end_ms, settling_text
+    from controller.theory import delay_exact
+    from server.loop.tuning import Tuning
+
+    tuning = Tuning().as_dict()  # η 0.9, ω_n 10, ζ 1, Δt 20 ms
+    expected = 1e3 * (float(delay_exact(3.14, 10.0, 0.9, 1.0)) + 0.010 + 0.5 / 120.0)
+    assert abs(predicted_end_to_end_ms(tuning, 120.0, 3.14, "sampled") - expected) < 0.05
+    # The backward difference costs more than sampling; no stream, no prediction.
+    assert predicted_end_to_end_ms(tuning, 120.0, 3.14, "backward") > expected + 1.0
+    assert predicted_end_to_end_ms(tuning, None) is None
+    assert "4 s more" in settling_text(6.0, 10.0)
+    assert settling_text(12.0, 10.0) == "measured over the last 10 s"

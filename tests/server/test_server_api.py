@@ -42,8 +42,8 @@ def test_status_names_policy_base_mode_and_source(api):
 @pytest.mark.parametrize("body, message", [
     ({"eta": 0.97}, "exceeds the bound"),                 # bound at ω_n = 10: 0.95
     ({"omega_n": 25.0}, "bound"),                         # would put η = 0.9 above 0.875
-    ({"eta_arms": -0.2}, "eta"),
-    ({"omega_n": 100.0}, "omega_n must be within"),
+    ({"eta_arms": -0.2}, "η arms = -0.2 is outside the allowed 0–0.950"),
+    ({"omega_n": 100.0}, "ω_n = 100 rad/s is outside the allowed"),
 ])
 def test_tuning_out_of_range_is_refused_and_changes_nothing(api, body, message):
     before = api.get("/api/tuning").json()
