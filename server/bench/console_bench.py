@@ -210,7 +210,11 @@ def run_console_events(server, clock: _TickClock, *, repeats: int = 3,
         loads.append(_misses_during(server, clock, load, after_s))
     page = pages[-1] if pages else None
     try:
-        for policy in tqdm((["loco-ik", "ik"] * repeats)[:repeats], desc="policy switches",
+        # The same span with the page open and nothing happening: what the events add to it.
+        quiet = [_misses_during(server, clock, lambda: None, after_s) for _ in range(repeats)]
+        # ik -> ik rebuilds the same policy (the switch alone); loco-ik's own ticks cost more
+        # than ik's, so the span after a switch to it also shows that policy's steady cost.
+        for policy in tqdm(["ik"] * repeats + ["loco-ik", "ik"], desc="policy switches",
                            leave=False):
             _resume(server.loop)
             before = server.loop.policy.name
@@ -220,10 +224,12 @@ def run_console_events(server, clock: _TickClock, *, repeats: int = 3,
     finally:
         if page is not None:
             page.close()
-    return {"page_load": loads, "policy_switch": switches,
+    same = [r["deadline_misses"] for r in switches if r["from"] == r["to"] == "ik"]
+    return {"page_open_quiet": quiet, "page_load": loads, "policy_switch": switches,
+            "page_open_quiet_misses_median": float(np.median([r["deadline_misses"]
+                                                              for r in quiet])),
             "page_load_misses_median": float(np.median([r["deadline_misses"] for r in loads])),
-            "policy_switch_misses_median": float(np.median([r["deadline_misses"]
-                                                            for r in switches]))}
+            "ik_to_ik_switch_misses_median": float(np.median(same)) if same else None}
 
 
 def run_console_benchmark(duration_s: float = 30.0, timestep: float = 0.001,

@@ -38,8 +38,10 @@ def _run(duration_s: float, realtime: bool, **loop_kwargs) -> dict:
     report = run_headless(cfg, progress=False)
     omega = math.pi
     tuning_eta = report["eta"]["arms"]
+    # The loop's q̇_t: the backward difference of held targets, or sampled at the newest sample.
+    velocity = "backward" if cfg.loop.target_velocity == "backward" else "sampled"
     theory = 1e3 * float(zoh_delay(omega, report["omega_n"], tuning_eta,
-                                   1.0 / report["policy_hz"])) + 500.0 / 120.0
+                                   1.0 / report["policy_hz"], velocity=velocity)) + 500.0 / 120.0
     return {
         "realtime": realtime, "duration_s": duration_s, "policy_hz": report["policy_hz"],
         "omega_n": report["omega_n"], "eta": tuning_eta,
