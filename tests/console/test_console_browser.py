@@ -166,6 +166,7 @@ def test_operator_calibrates_tunes_and_is_refused_out_of_range(served, tmp_path)
         page.get_by_role("option", name="reciprocate").click()
         page.get_by_role("button", name="Set motion").click()
         expect(page.get_by_text("Synthetic motion: done").first).to_be_visible()
+        moving_since = time.monotonic()
         if server.loop.safety.state in ("hold", "damped"):
             page.get_by_role("button", name="Resume").click()
             expect(page.get_by_text("Safety running")).to_be_visible()
@@ -189,12 +190,13 @@ def test_operator_calibrates_tunes_and_is_refused_out_of_range(served, tmp_path)
         assert (Path(out) / "meta" / "info.json").is_file()
         _no_python_repr(page)
 
-        # The live plots: after ~40 s of motion on the Latency tab both have drawn both of their
-        # lines, found by their colours in the plots' own canvases.
+        # The live plots: after ~40 s of motion (the recording's steps took part of it) and a
+        # few plot refreshes on the Latency tab, both have drawn both of their lines, found by
+        # their colours in the plots' own canvases.
         page.get_by_role("tab", name="Latency").click()
         show_canvases(page)
         hide_canvases(page, keep_plots=True)
-        time.sleep(40.0)
+        time.sleep(max(5.0, 40.0 - (time.monotonic() - moving_since)))
         pixels = plot_pixels(page, [_rgb(c) for c in LATENCY_COLOURS + TRACKING_COLOURS])
         assert len(pixels) == 2, pixels
         latency_lines, tracking_lines = pixels[0][:2], pixels[1][2:]

@@ -110,7 +110,12 @@ def test_sigterm_stops_the_server_cleanly_and_finishes_the_open_episode(tmp_path
     try:
         wait_calibrated(client, server)
         episode = client.post("/api/recording/start", json={"task": "open"}).json()["episode"]
-        time.sleep(1.5)
+        # Enough ticks written before the signal, however fast this machine ticks (a busy 2-core
+        # VM wrote 40 in 1.5 s).
+        deadline = time.monotonic() + 30.0
+        while client.get("/api/status").json()["recording"]["ticks"] <= 60:
+            assert time.monotonic() < deadline, "the recording wrote no 60 ticks in 30 s"
+            time.sleep(0.2)
         server.send_signal(signal.SIGTERM)
         assert server.wait(timeout=30) == 0, server.stderr.read()[-2000:]
     finally:
