@@ -206,7 +206,7 @@ class RobotScene:
             self._operator_dots.batched_colors = np.tile(np.array(rgb, np.uint8), (6, 1))
             self._operator_bones.colors = rgb
             self._operator_rgb = rgb
-        if operator is not None:
+        if operator is not None and self.view.operator:
             self._operator_label.position = np.asarray(operator[1]) + LABEL_LIFT_M
             self._operator_label.text = ("operator: stream stale, last pose" if marks.stale
                                          else "operator")
@@ -218,10 +218,13 @@ class RobotScene:
             words.append(f"⚠ {snapshot.safety.upper()}: press Resume")
         if marks.recording:
             words.append("● REC")
-        self._robot_label.text = " · ".join(words)
-        self._robot_label.position = robot + np.array([0.0, 0.0, 0.75])
+        # Moved only while shown: each move is a message to every browser, 30 times a second.
+        if words:
+            self._robot_label.text = " · ".join(words)
+            self._robot_label.position = robot + np.array([0.0, 0.0, 0.75])
         self._robot_label.visible = bool(words)
-        self._hold_disc.position = (robot[0], robot[1], 0.005)
+        if hold:
+            self._hold_disc.position = (robot[0], robot[1], 0.005)
         self._hold_disc.visible = hold
 
     @staticmethod
