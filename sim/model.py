@@ -16,7 +16,9 @@ import mujoco
 import numpy as np
 
 from sim import g1
-from sim.errors import ModelNotFoundError
+from sim.errors import ModelNotFoundError, SimError
+from sim.head_camera import add_head_camera
+from sim.scenes import SCENES, add_scene
 
 BaseMode = Literal["free", "fixed", "harness"]
 BASE_MODES: tuple[str, ...] = ("free", "fixed", "harness")
@@ -46,6 +48,8 @@ class G1ModelCfg:
         harness_dampratio: Damping ratio of the harness spring (MuJoCo solref[1]).
         integrator: "implicitfast" or "euler".
         offscreen_size: Offscreen framebuffer (width, height) in pixels, for rendering.
+        scene: The task scene added to the model (sim/scenes.py): "none", "box", "paddle",
+            "catch" or "kick".
     """
 
     timestep: float = 0.001
@@ -56,8 +60,11 @@ class G1ModelCfg:
     harness_dampratio: float = 1.0
     integrator: Literal["euler", "implicitfast"] = "implicitfast"
     offscreen_size: tuple[int, int] = (640, 480)
+    scene: str = "none"
 
     def __post_init__(self) -> None:
+        if self.scene not in SCENES:
+            raise SimError(f"unknown scene {self.scene!r}: choose one of {', '.join(SCENES)}")
         if self.base_mode not in BASE_MODES:
             raise ValueError(f"base_mode must be one of {BASE_MODES}, got {self.base_mode!r}")
         if not (1e-4 <= self.timestep <= 0.01):
@@ -161,14 +168,15 @@ def _pose_qpos(model: mujoco.MjModel, joint_names: list[str], pose: dict[str, fl
 
 
 def build_g1_spec(cfg: G1ModelCfg | None = None) -> mujoco.MjSpec:
-    """The G1 ready to simulate: actuators, armature, floor, base mode, keyframes.
+    """The G1 ready to simulate: actuators, armature, floor, base mode, head camera, the task
+    scene's objects, keyframes (the objects at their rest poses).
 
     Keyframes: "stand" (g1.STANDING_POSE) and "calibration" (g1.CALIBRATION_POSE), both with the
     feet on the floor and the pelvis at the origin's vertical.
     """
     cfg = cfg or G1ModelCfg()
     spec = load_g1_spec()
-    spec.modelname = f"g1_{cfg.base_mode}"
+    spec.modelname = f"g1_{cfg.base_mode}" + ("" if cfg.scene == "none" else f"_{cfg.scene}")
     spec.option.timestep = cfg.timestep
     spec.option.integrator = _INTEGRATORS[cfg.integrator]
     spec.visual.global_.offwidth, spec.visual.global_.offheight = cfg.offscreen_size
@@ -178,7 +186,9 @@ def build_g1_spec(cfg: G1ModelCfg | None = None) -> mujoco.MjSpec:
 
     if cfg.floor:
         _add_floor(spec)
+    add_head_camera(spec)
     _add_actuators(spec, joint_names, cfg.armature)
+    add_scene(spec, cfg.scene)  # after the robot: its joints keep their qpos addresses
 
     if cfg.base_mode == "fixed":
         spec.delete(spec.joint(FREE_JOINT))

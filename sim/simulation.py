@@ -13,6 +13,7 @@ import numpy as np
 from sim import g1
 from sim.errors import SimError, UnknownJointError
 from sim.model import FREE_JOINT, HARNESS_BODY, G1ModelCfg, shared_g1_model
+from sim.scenes import SceneRuntime, SceneStatus
 
 
 class G1Sim:
@@ -26,6 +27,7 @@ class G1Sim:
         joint_names: The 29 actuated joints, in order.
         effort_limit: (29,) peak torques in [N m].
         velocity_limit: (29,) in [rad/s].
+        scene: The task scene's objects and success (sim/scenes.py; "none" has no objects).
     """
 
     def __init__(self, cfg: G1ModelCfg | None = None):
@@ -50,6 +52,7 @@ class G1Sim:
         self._free_dof = model.joint(FREE_JOINT).dofadr[0] if self.has_free_joint else None
         self._mocap = (model.body(HARNESS_BODY).mocapid[0]
                        if self.cfg.base_mode == "harness" else None)
+        self.scene = SceneRuntime(self.cfg.scene, model)
         self.reset("stand")
 
     # ----------------------------------------------------------------------------- structure
@@ -90,10 +93,30 @@ class G1Sim:
 
     # ----------------------------------------------------------------------------- state
     def reset(self, keyframe: str = "stand") -> None:
-        """Restore a keyframe ("stand" or "calibration") and refresh the kinematics."""
+        """Restore a keyframe ("stand" or "calibration") and the scene's objects, and refresh
+        the kinematics."""
         key = self.model.key(keyframe).id
         mujoco.mj_resetDataKeyframe(self.model, self.data, key)
+        self.scene.attempts = 0
+        self.reset_scene()
+
+    def reset_scene(self, throw_speed_mps: float | None = None) -> None:
+        """Put the scene's objects where its task starts (the robot stays as it is); `catch`
+        throws its ball at `throw_speed_mps` [m/s] (or the last speed)."""
+        self.scene.reset(self.model, self.data, throw_speed_mps)
         mujoco.mj_step1(self.model, self.data)
+
+    def scene_status(self, driven: bool = True) -> SceneStatus:
+        """The task's state now (call once per policy tick: hits are found between calls);
+        `driven`: the operator drives the robot (`SceneRuntime.update`)."""
+        status, wrote = self.scene.update(self.model, self.data, driven)
+        if wrote:
+            mujoco.mj_step1(self.model, self.data)
+        return status
+
+    def object_state(self) -> np.ndarray:
+        """(objects, 13) state of the scene's movable objects (`SceneRuntime.object_state`)."""
+        return self.scene.object_state(self.data)
 
     def set_joint_state(self, q: np.ndarray, qd: np.ndarray | None = None) -> None:
         """Overwrite joint angles (and velocities) and refresh the kinematics."""
