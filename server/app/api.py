@@ -42,6 +42,7 @@ from server.errors import CommandRejected
 from server.loop import commands as cmd
 from server.operators.source_registry import registered_sources
 from server.operators.synthetic_operator import MOTIONS
+from sim.scenes import SCENES, THROW_SPEED_RANGE
 
 API_VERSION = "1"
 
@@ -92,6 +93,17 @@ class SourceRequest(_Request):
 
 class PolicyRequest(_Request):
     policy: str = Field(max_length=MAX_SPEC_CHARS, description="a policy or `checkpoint:PATH`")
+
+
+class SceneRequest(_Request):
+    scene: str = Field(max_length=MAX_NAME_CHARS, description="a scene: " + ", ".join(SCENES))
+    throw_speed_mps: float | None = Field(None, description="the `catch` scene's throw speed "
+                                          "[m/s]; the server refuses one outside "
+                                          f"{THROW_SPEED_RANGE[0]:g}-{THROW_SPEED_RANGE[1]:g}")
+
+
+class SceneResetRequest(_Request):
+    throw_speed_mps: float | None = Field(None, description="as in SceneRequest")
 
 
 class MotionRequest(_Request):
@@ -241,7 +253,9 @@ def create_app(loop, token: str | None = None, command_timeout_s: float = 5.0,
                 "sources": [{"name": s.name, "usage": s.usage, "summary": s.summary,
                              "argument": s.argument} for s in registered_sources()],
                 "seen_sources": loop.known_sources(),
-                "motions": list(MOTIONS)}
+                "motions": list(MOTIONS),
+                "scenes": [{"name": s.name, "summary": s.summary, "objects": list(s.objects)}
+                           for s in SCENES.values()]}
 
     @app.get("/api/streams")
     def streams() -> dict:
@@ -298,6 +312,18 @@ def create_app(loop, token: str | None = None, command_timeout_s: float = 5.0,
     @app.post("/api/policy")
     def set_policy(body: PolicyRequest) -> dict:
         return run(cmd.SetPolicy(body.policy))
+
+    @app.get("/api/scene")
+    def get_scene() -> dict:
+        return _jsonable(loop.snapshot.status.get("scene"))
+
+    @app.post("/api/scene")
+    def set_scene(body: SceneRequest) -> dict:
+        return run(cmd.SetScene(body.scene, body.throw_speed_mps))
+
+    @app.post("/api/scene/reset")
+    def reset_scene(body: SceneResetRequest | None = None) -> dict:
+        return run(cmd.ResetScene(body.throw_speed_mps if body else None))
 
     @app.post("/api/motion")
     def set_motion(body: MotionRequest) -> dict:

@@ -260,5 +260,7 @@ def build_report(loop: TeleopLoop, cfg: HeadlessCfg, wall_s: float, store: Frame
             **loop.calibration_origin, **calibration_summary(loop.calibration)}),
         "safety_holds": loop.safety.holds,
         "pelvis_height_min_m": loop.pelvis_height_min_m,
+        # The task scene's state at the end (sim/scenes.py): success, tally, best, attempts.
+        "scene": {**loop.scene_status.as_dict(), "objects": list(loop.sim.scene.objects)},
         "max_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
     }

@@ -140,7 +140,8 @@ class TeleopServer:
         self.loop = TeleopLoop(cfg.loop, self.store, calibrations=self.calibrations)
         # Before the loop runs: compiling models and first imports hold the GIL for up to a
         # second, which a policy switch on the worker would otherwise do while the loop ticks.
-        warm_policy_switches(cfg.loop.base_mode, cfg.loop.timestep)
+        warm_policy_switches(cfg.loop.base_mode, cfg.loop.timestep,
+                             (cfg.loop.scene,))
         self.loop.motion_handler = self.set_motion
         self.recorder = Recorder(Path(cfg.data_dir), cfg.recorder)
         recovered = self.recorder.recover()

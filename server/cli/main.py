@@ -47,6 +47,7 @@ def _add_bench(commands: argparse._SubParsersAction) -> None:
     m.set_defaults(run=run)
     _add_bench_ingest(benches)
     _add_bench_server(benches)
+    _add_bench_scenes(benches)
     add_bench_recording(benches)
     add_bench_impedance(benches)
     add_bench_floor(benches)
@@ -97,6 +98,29 @@ def _add_bench(commands: argparse._SubParsersAction) -> None:
         return 0
 
     loco.set_defaults(run=run_loco)
+
+
+def _add_bench_scenes(benches: argparse._SubParsersAction) -> None:
+    p = benches.add_parser("scenes", help="the loop's tick time and real-time factor in each "
+                           "task scene, against the empty scene")
+    from sim.scenes import SCENES
+
+    p.add_argument("--scenes", nargs="+", metavar="SCENE", choices=list(SCENES),
+                   help=f"scenes to run: {', '.join(SCENES)} (default all)")
+    p.add_argument("--policy", default="ik")
+    p.add_argument("--duration", type=float, default=10.0, help="simulated s per run")
+    p.add_argument("--repeats", type=int, default=2, help="interleaved runs per scene")
+    p.add_argument("--json", default="-", metavar="FILE", help="where to write ('-': stdout)")
+
+    def run(args) -> int:
+        from server.bench.scene_bench import run_scene_benchmark
+        from server.io.json_out import write_json
+
+        write_json(run_scene_benchmark(args.scenes, args.policy, args.duration, args.repeats),
+                   args.json)
+        return 0
+
+    p.set_defaults(run=run)
 
 
 def _add_bench_server(benches: argparse._SubParsersAction) -> None:

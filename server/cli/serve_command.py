@@ -27,6 +27,7 @@ from server.loop.safety import SafetyCfg
 from server.loop.teleop_loop import LoopCfg
 from server.operators.synthetic_operator import MOTIONS, HumanBody, MotionCfg
 from sim.model import BaseMode
+from sim.scenes import SCENES
 
 __all__ = ["SERVE_FLAGS", "ServeArgs", "main", "parse_serve", "serve_configs"]
 
@@ -89,6 +90,10 @@ SERVE_FLAGS = {
                          help="Lock-step on simulated time, as fast as the CPU allows "
                               "(with --headless)."),
         "safety": Flag(name="safety"),
+        "scene": Flag(type=Literal[tuple(SCENES)],
+                      help="The task scene: " + "; ".join(f"{s.name}: {s.summary}"
+                                                          for s in SCENES.values()) + "."),
+        "throw_speed_mps": Flag(name="throw-speed", metavar="M_PER_S"),
     },
     OperatorCfg: {
         "style": Flag(type=Literal[STYLES]),

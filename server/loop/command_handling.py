@@ -29,6 +29,8 @@ from server.loop.calibration_store import CalibrationStore
 from server.loop.policy_building import policy_spec_or_refuse
 from server.loop.status import calibration_summary
 from server.loop.tuning import updated
+from sim.errors import SimError
+from sim.scenes import SceneStatus, check_throw_speed, scene_spec
 
 # At most this many commands prepare off the loop thread at once; more are refused (a client
 # cannot pile up threads and simulations without bound).
@@ -169,6 +171,10 @@ class LoopCommands:
             policy_spec_or_refuse(command.policy)  # an unknown name needs no worker
             return cmd.Deferred(prepare=lambda: self._prepare_build(command.policy),
                                 install=self._install_policy)
+        if isinstance(command, cmd.SetScene) and command.scene != self.scene_name:
+            scene = self._checked_scene(command)
+            return cmd.Deferred(prepare=lambda: self._prepare_build(self._policy_name, scene),
+                                install=self._install_scene)
         if isinstance(command, cmd.SetSource) and command.source.startswith("replay:"):
             return self._replay_plan(command.source)
         if isinstance(command, cmd.SaveCalibration):
@@ -199,6 +205,24 @@ class LoopCommands:
                 and self.calibrations is not None):
             return self._calibrate_and_save_plan(command.operator)
         return None
+
+    def _checked_scene(self, command) -> str:
+        """The scene `command` asks for, with its throw speed taken, or CommandRejected."""
+        try:
+            scene = scene_spec(command.scene).name if hasattr(command, "scene") else None
+            if command.throw_speed_mps is not None:
+                self.throw_speed_mps = check_throw_speed(command.throw_speed_mps)
+        except (SimError, ValueError) as exc:
+            raise CommandRejected(str(exc)) from None
+        return scene or self.scene_name
+
+    def _scene_answer(self) -> dict:
+        return {"scene": self.scene_name, "throw_speed_mps": self.throw_speed_mps,
+                "objects": list(self.sim.scene.objects)}
+
+    def _install_scene(self, built) -> dict:
+        self._install_build(built)
+        return self._scene_answer()
 
     def _install_policy(self, built) -> dict:
         self._install_build(built)
@@ -330,6 +354,11 @@ class LoopCommands:
             self.safety.resume(fresh, self._mapping is not None)
             self.policy.reset(self._robot_state(), self.default_pose)
             return {"safety": self.safety.state}
+        if isinstance(command, (cmd.SetScene, cmd.ResetScene)):  # the scene in force
+            self._checked_scene(command)
+            self.sim.reset_scene(self.throw_speed_mps)
+            self.scene_status = SceneStatus(self.scene_name, attempts=self.sim.scene.attempts)
+            return self._scene_answer()
         if isinstance(command, cmd.SetMotion):
             if self.motion_handler is None:
                 raise CommandRejected("this server runs no synthetic operator")

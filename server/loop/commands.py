@@ -62,6 +62,23 @@ class SetPolicy(Command):
 
 
 @dataclass(frozen=True)
+class SetScene(Command):
+    """Switch the task scene (the simulation is rebuilt off the loop thread, the robot starts
+    standing and engages softly again); the scene in force is only reset. `throw_speed_mps`
+    sets the `catch` scene's throw speed [m/s] (None keeps it)."""
+
+    scene: str
+    throw_speed_mps: float | None = None
+
+
+@dataclass(frozen=True)
+class ResetScene(Command):
+    """Put the scene's objects where its task starts (`catch`: throw), the robot as it is."""
+
+    throw_speed_mps: float | None = None
+
+
+@dataclass(frozen=True)
 class SetMotion(Command):
     """Change the synthetic operator's motion (and restart it from the calibration pose)."""
 

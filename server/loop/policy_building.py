@@ -38,7 +38,8 @@ def make_policy(name: str, sim: G1Sim):
 
 
 
-def warm_policy_switches(base_mode: str | None, timestep: float) -> None:
+def warm_policy_switches(base_mode: str | None, timestep: float,
+                         scenes: tuple[str, ...] = ("none",)) -> None:
     """Do ahead what the first switch to each registered policy would do on the worker thread:
     compile the models (`sim.shared_g1_model`), import the policy's modules (onnxruntime, mink)
     and build it once. Both hold Python's GIL for 0.1-1 s, so done later they would stall the
@@ -49,13 +50,18 @@ def warm_policy_switches(base_mode: str | None, timestep: float) -> None:
     Args:
         base_mode: The loop's `--base-mode` override, None when each policy picks its own.
         timestep: Physics step [s].
+        scenes: The task scenes to compile each policy's model with (sim/scenes.py): the
+            loop's. A switch to another scene compiles its model on the worker; that releases
+            the interpreter lock (measured: the loop's longest gap 69-100 ms at a scene switch,
+            as at a policy switch).
     """
     for spec in registered_policies():
         mode = base_mode or spec.base_mode
         if mode is None or (spec.argument is not None and spec.argument_required):
             continue  # a checkpoint's mode and file come with its argument
-        sim = G1Sim(G1ModelCfg(base_mode=mode, timestep=timestep))
-        try:
-            _make_policy(spec.name, sim)
-        except (PolicyError, OSError, ValueError):
-            pass
+        for scene in scenes:
+            sim = G1Sim(G1ModelCfg(base_mode=mode, timestep=timestep, scene=scene))
+            try:
+                _make_policy(spec.name, sim)
+            except (PolicyError, OSError, ValueError):
+                pass

@@ -78,6 +78,8 @@ class LoopStatus:
             "last_policy_error": self.last_policy_error,
             "last_listener_error": self.last_listener_error,
             "commands": self.command_stats(),
+            "scene": {**self.scene_status.as_dict(), "objects": list(self.sim.scene.objects),
+                      "throw_speed_mps": self.throw_speed_mps},
             **{key: extra() for key, extra in self.status_extras.items()},
         }
 
@@ -117,7 +119,8 @@ class LoopStatus:
 
 def describe_command(command) -> str:
     """A command being prepared, in a few words ("policy loco-ik", "source replay:walk.npz")."""
-    for attr, label in (("policy", "policy"), ("source", "source"), ("name", "calibration")):
+    for attr, label in (("policy", "policy"), ("source", "source"), ("scene", "scene"),
+                        ("name", "calibration")):
         value = getattr(command, attr, None)
         if isinstance(value, str):
             return f"{label} {value}"

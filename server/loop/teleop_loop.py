@@ -54,6 +54,7 @@ from server.loop.tuning import JointGains, Tuning, updated
 from sim import g1
 from sim.calibration_pose import robot_calibration_pose, standing_link_poses
 from sim.model import G1ModelCfg
+from sim.scenes import THROW_SPEED_MPS, SceneStatus, check_throw_speed, scene_spec
 from sim.simulation import G1Sim
 
 
@@ -109,6 +110,9 @@ class LoopCfg:
             (controller/prediction.py), which cancels as much delay on smooth motion and
             overshoots where it turns; 0 is off. Tracking errors stay measured against the
             unpredicted targets.
+        scene: The task scene (sim/scenes.py): "none", "box", "paddle", "catch" or "kick";
+            its objects' state and success go into every tick record.
+        throw_speed_mps: Horizontal speed of the `catch` scene's throws [m/s].
         safety: Stale-stream handling.
     """
 
@@ -132,9 +136,13 @@ class LoopCfg:
     engage_gate_m: float = 0.35
     target_velocity: Literal["backward", "stream", "jacobian"] = "stream"
     predict_s: float = 0.0
+    scene: str = "none"
+    throw_speed_mps: float = THROW_SPEED_MPS
     safety: SafetyCfg = field(default_factory=SafetyCfg)
 
     def __post_init__(self) -> None:
+        scene_spec(self.scene)  # SimError names the scenes
+        check_throw_speed(self.throw_speed_mps)
         if self.target_velocity not in ("backward", "stream", "jacobian"):
             raise ValueError(f"target_velocity must be 'backward', 'stream' or 'jacobian', got "
                              f"{self.target_velocity!r}")
@@ -164,6 +172,7 @@ class _Built:
 
     name: str
     sim: G1Sim
+    scene: str
     base_mode: str
     policy: Policy
     gains: JointGains
@@ -210,6 +219,9 @@ class TeleopLoop(LoopCommands, LoopStatus):
         # Extra status entries (e.g. "recording"), each computed when status is built.
         self.status_extras: dict[str, Callable[[], object]] = {}
         self.source = cfg.source
+        self.scene_name = cfg.scene
+        self.throw_speed_mps = cfg.throw_speed_mps
+        self.scene_status = SceneStatus(cfg.scene)
         self.timing = StageTimes(stages=(*STAGES, "sample_to_targets"))
         self.tuning = updated(Tuning(policy_period_s=cfg.policy_period_s), omega_n=cfg.omega_n,
                               zeta=cfg.zeta, eta=cfg.eta, eta_indirect=cfg.eta_indirect)
@@ -265,8 +277,9 @@ class TeleopLoop(LoopCommands, LoopStatus):
         construction; a running loop prepares off its thread instead, see `_prepare_build`)."""
         self._install_build(self._prepare_build(policy_name))
 
-    def _prepare_build(self, policy_name: str) -> _Built:
-        """Build the simulation and policy for `policy_name`; the robot starts standing.
+    def _prepare_build(self, policy_name: str, scene: str | None = None) -> _Built:
+        """Build the simulation (with `scene`, default the one in force) and policy for
+        `policy_name`; the robot starts standing, the scene's objects at their start.
 
         Pure construction that reads only the configuration and changes nothing of the loop, so
         it runs on a worker thread while the loop ticks (it opens checkpoints and gains files
@@ -274,7 +287,9 @@ class TeleopLoop(LoopCommands, LoopStatus):
         so a policy that cannot run here (wrong rate, unusable checkpoint) changes nothing.
         """
         base_mode = self.cfg.base_mode or policy_base_mode(policy_name)
-        sim = G1Sim(G1ModelCfg(base_mode=base_mode, timestep=self.cfg.timestep))
+        scene = scene or self.scene_name
+        sim = G1Sim(G1ModelCfg(base_mode=base_mode, timestep=self.cfg.timestep, scene=scene))
+        sim.scene.throw_speed_mps = self.throw_speed_mps
         policy: Policy = make_policy(policy_name, sim)
         period = getattr(policy, "required_period_s", None)
         if period is not None and abs(period - self.cfg.policy_period_s) > 1e-3 * period:
@@ -286,7 +301,7 @@ class TeleopLoop(LoopCommands, LoopStatus):
         gains.own(policy.gains, policy.gain_mask)
         gains.feedforward_mask = getattr(policy, "feedforward_mask", None)
         arms = np.array([g1.joint_group(n) == "arms" for n in sim.joint_names])
-        return _Built(name=policy_name, sim=sim, base_mode=base_mode, policy=policy,
+        return _Built(name=policy_name, sim=sim, scene=scene, base_mode=base_mode, policy=policy,
                       gains=gains, default_pose=sim.pose_vector(g1.STANDING_POSE),
                       stand_pelvis=sim.pelvis_pose(), arms=arms,
                       robot_pose=robot_calibration_pose(), standing_links=standing_link_poses())
@@ -306,6 +321,8 @@ class TeleopLoop(LoopCommands, LoopStatus):
 
         self.sim, self.base_mode, self.policy, self.gains = (sim, built.base_mode, built.policy,
                                                              built.gains)
+        self.scene_name = built.scene
+        self.scene_status = SceneStatus(built.scene, attempts=sim.scene.attempts)
         self._kp, self._kd, self._eta = kp, kd, eta
         self.robot_pose = built.robot_pose
         self.default_pose = built.default_pose
@@ -435,6 +452,13 @@ class TeleopLoop(LoopCommands, LoopStatus):
             self.timing.add("ingest_wait", now_ns - frame.receive_ns)
 
         robot = self._robot_state()
+        # The objects at the same instant as the robot (an exported picture poses both).
+        objects = None
+        if self.scene_name != "none":
+            driven = (state == "running" and frame is not None and self._mapping is not None
+                      and self.engage_progress >= 1.0 and not self._engage_pending)
+            self.scene_status = self.sim.scene_status(driven)
+            objects = self.sim.object_state()
         targets = None
         observation = None
         teleoperating = state == "running" and frame is not None
@@ -511,7 +535,8 @@ class TeleopLoop(LoopCommands, LoopStatus):
             kd=self._kd, eta=self._eta, link_positions=robot.link_positions,
             link_quats=robot.link_quats, pelvis_linear_velocity=robot.pelvis_linear_velocity,
             pelvis_angular_velocity=robot.pelvis_angular_velocity, stage_ms=stage, errors=errors,
-            safety=state, foot_forces=robot.foot_forces)
+            safety=state, foot_forces=robot.foot_forces, objects=objects,
+            scene=self.scene_status if objects is not None else None)
         for listener in self.listeners:
             try:
                 listener(record)

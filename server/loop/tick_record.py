@@ -9,6 +9,7 @@ import numpy as np
 
 if TYPE_CHECKING:
     from server.io.frames import PoseFrame
+    from sim.scenes import SceneStatus
 
 
 @dataclass(frozen=True)
@@ -34,6 +35,9 @@ class TickRecord:
             or None without targets.
         safety: The safety state.
         foot_forces: (2,) vertical contact force on the left and right foot [N].
+        objects: (objects, 13) the task scene's movable objects at the start of the tick
+            (`sim.scenes.SceneRuntime.object_state`), or None in the empty scene.
+        scene: The scene's task state at the start of the tick, or None in the empty scene.
     """
 
     tick: int
@@ -59,3 +63,5 @@ class TickRecord:
     errors: np.ndarray | None
     safety: str
     foot_forces: np.ndarray | None = None
+    objects: np.ndarray | None = None
+    scene: SceneStatus | None = None  # noqa: F821 (imported for type checking only)

@@ -51,10 +51,11 @@ def assert_same_config(got, expected, path="cfg"):
 # ----------------------------------------------------------------------------- reachability
 # The flag of each field, as the README and docs name them (renames spelled out here, on purpose
 # not read from the CLI's table).
-LOOP_RENAMES = {"gains_file": "--gains", "realtime": "--fast"}
+LOOP_RENAMES = {"gains_file": "--gains", "realtime": "--fast",
+                "throw_speed_mps": "--throw-speed"}
 # Values a flag can set that differ from any default; str fields need a valid choice.
 STR_VALUES = {"policy": "loco-ik", "source": "mocap", "base_mode": "fixed",
-              "gains_file": "gains.json", "target_velocity": "backward"}
+              "gains_file": "gains.json", "target_velocity": "backward", "scene": "paddle"}
 
 
 def _setting(name: str, default, flag: str) -> tuple[list[str], object]:

@@ -129,3 +129,25 @@ def test_the_registry_endpoint_lists_what_the_server_can_run(api):
     assert [s["usage"] for s in listed["sources"]] == [s.usage for s in registered_sources()]
     assert listed["motions"] == list(MOTIONS)
     assert "synthetic" in listed["seen_sources"]  # the running synthetic operator's stream
+
+
+def test_scene_switch_reset_and_refusals_over_http(api):
+    """POST /api/scene switches the task scene (the status lists its objects), reset puts them
+    back, an unknown scene or a throw speed out of range is refused and changes nothing."""
+    assert api.get("/api/registry").json()["scenes"][1]["name"] == "box"
+    response = api.post("/api/scene", json={"scene": "catch", "throw_speed_mps": 5.0})
+    assert response.status_code == 200, response.text
+    assert response.json() == {"scene": "catch", "throw_speed_mps": 5.0, "objects": ["ball"]}
+    deadline = time.monotonic() + 10
+    while api.get("/api/scene").json()["scene"] != "catch":
+        assert time.monotonic() < deadline
+        time.sleep(0.1)
+    for path, body, message in (("/api/scene", {"scene": "pong"}, "unknown scene 'pong'"),
+                                ("/api/scene/reset", {"throw_speed_mps": 40.0},
+                                 "throw speed 40.0 m/s is outside the allowed 1-12 m/s")):
+        refused = api.post(path, json=body)
+        assert refused.status_code == 422 and message in refused.json()["detail"]
+    scene = api.get("/api/scene").json()
+    assert scene["scene"] == "catch" and scene["throw_speed_mps"] == 5.0
+    assert api.post("/api/scene/reset").status_code == 200
+    assert api.post("/api/scene", json={"scene": "none"}).json()["objects"] == []

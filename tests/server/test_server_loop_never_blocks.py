@@ -281,6 +281,11 @@ def test_no_api_command_blocks_the_loop(served, tmp_path):
     assert status()["time_s"] > time_s  # simulated time carried on across the rebuild
     post("/api/policy", {"policy": "ik"}, 200)
     post("/api/resume", None, 200, 422)
+    # A scene switch rebuilds the simulation on the worker like a policy switch; the first one
+    # to each scene also compiles its model there (no --warm-scenes here): printed below.
+    assert post("/api/scene", {"scene": "box"}, 200).json()["objects"] == ["box"]
+    post("/api/scene/reset", None, 200)
+    post("/api/scene", {"scene": "none"}, 200)
     post("/api/recording/start", {"task": "never blocks"}, 200)
     post("/api/recording/stop", None, 200)
 
