@@ -18,15 +18,26 @@ from server.loop import commands as cmd
 __all__ = ["attach", "loop_meta"]
 
 
+def _scene(loop) -> tuple[str, list[str]]:
+    """The loop's task scene and its objects' body names (the rows of the `objects` column)."""
+    scene = getattr(loop, "scene_name", "none")
+    runtime = getattr(loop.sim, "scene", None)
+    return str(scene), list(getattr(runtime, "objects", ()))
+
+
 def loop_meta(loop) -> dict:
-    """What an episode stores about the loop: joint names, rates, policy, base mode, gains."""
+    """What an episode stores about the loop: joint names, rates, policy, base mode, gains, the
+    task scene ("scene"; "scene_objects": body names in the order of the `objects` column's
+    rows; "throw_speed_mps": the `catch` scene's throw speed [m/s])."""
     cfg = loop.cfg
+    scene, objects = _scene(loop)
     meta = {"joint_names": list(loop.sim.joint_names), "policy_hz": cfg.policy_hz,
             "timestep": cfg.timestep, "decimation": cfg.decimation,
             "policy": getattr(loop.policy, "name", str(loop.policy)),
             "base_mode": loop.base_mode, "source": loop.source, "realtime": cfg.realtime,
             "calibration_name": loop.calibration_name, "clock_ns": loop.clock_ns(),
-            "sim_time_s": loop.sim.time}
+            "sim_time_s": loop.sim.time, "scene": scene, "scene_objects": objects,
+            "throw_speed_mps": getattr(loop, "throw_speed_mps", None)}
     tuning = getattr(loop, "tuning", None)
     if tuning is not None and hasattr(tuning, "as_dict"):
         meta["tuning"] = tuning.as_dict()
@@ -69,11 +80,13 @@ def attach(loop, recorder) -> Callable[[], None]:
     """Connect `recorder` to `loop`; returns a function that disconnects it.
 
     Besides the ticks, the episode gets an event when the calibration ("calibration": its
-    `to_dict()`), the tuning ("tuning": ω_n, ζ, η per group, `Tuning.as_dict()`) or the policy
-    ("policy": name and base mode) changes mid-episode; per-tick kp, kd, η follow in the ticks.
+    `to_dict()`), the tuning ("tuning": ω_n, ζ, η per group, `Tuning.as_dict()`), the policy
+    ("policy": name and base mode) or the task scene ("scene": name and objects) changes
+    mid-episode; per-tick kp, kd, η and the scene's columns follow in the ticks.
     """
     seen = {"calibration": getattr(loop, "calibration", None),
-            "tuning": getattr(loop, "tuning", None), "policy": getattr(loop, "policy", None)}
+            "tuning": getattr(loop, "tuning", None), "policy": getattr(loop, "policy", None),
+            "scene": getattr(loop, "scene_name", "none")}
     exports: dict = {"last": None}
     if hasattr(loop, "status_extras"):
         loop.status_extras["export"] = lambda: exports["last"]
@@ -98,11 +111,22 @@ def attach(loop, recorder) -> Callable[[], None]:
                 recorder.on_event("policy", {"policy": getattr(policy, "name", str(policy)),
                                              "base_mode": getattr(loop, "base_mode", None)},
                                   record.time_s)
+        scene_name = getattr(loop, "scene_name", "none")
+        if scene_name != seen["scene"]:  # one string comparison a tick
+            seen["scene"] = scene_name
+            if recorder.is_recording:
+                scene, objects = _scene(loop)
+                recorder.on_event("scene", {"scene": scene, "objects": objects}, record.time_s)
 
     def handle(command: cmd.Recording) -> dict:
         try:
             if command.action == "start":
                 episode = recorder.start(command.task, _calibration(loop), loop_meta(loop))
+                # An episode's success is its own: the scene's tally starts again with it (the
+                # objects stay where they are; a reset is the operator's choice).
+                runtime = getattr(getattr(loop, "sim", None), "scene", None)
+                if runtime is not None:
+                    runtime.clear_tally()
                 return {"episode": episode, "task": command.task, "status": "recording"}
             if command.action == "stop":
                 return recorder.stop(wait=False)

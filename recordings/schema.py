@@ -6,6 +6,13 @@ major, so `(6, 3)` link positions are 18 values: link 0 x, y, z, link 1 x, ...);
 each column is in `COLUMNS` and in the Arrow schema's metadata, and `recordings.reader` gives
 them back reshaped. A column that a tick has no value for (no new operator frame, no targets
 before calibration, no observation) is null.
+
+A task scene's movable objects (sim/scenes.py) are one variable-length column, `objects`: the
+(objects, 13) rows of `SceneRuntime.object_state` flattened (object 0's x, y, z, qw, qx, qy, qz,
+vx, vy, vz, wx, wy, wz, then object 1's, ...), null in the empty scene; episode.json's meta
+names the scene and its objects (`scene`, `scene_objects`), so a reader knows the layout.
+Episodes recorded before a column existed lack it: `recordings.reader` reads a missing nullable
+column as null.
 """
 
 from __future__ import annotations
@@ -21,7 +28,8 @@ from server.loop.timing import STAGES
 
 __all__ = ["COLUMNS", "Column", "TickBatchBuilder", "tick_schema"]
 
-TICK_SCHEMA_VERSION = 1
+TICK_SCHEMA_VERSION = 2
+"""2: the task scene's columns (`objects`, `scene`, `scene_success`, `scene_count`)."""
 
 
 @dataclass(frozen=True)
@@ -32,8 +40,9 @@ class Column:
         name: Column name.
         kind: "int64", "float64", "string", "vector" (fixed-size float64 list, `shape` gives its
             unflattened shape; a leading "J" is the number of joints) or "list" (variable length
-            float64, the observation).
-        shape: Unflattened shape of a vector column ("J" for the joint count).
+            float64: the observation, the objects).
+        shape: Unflattened shape of a vector column ("J" for the joint count), or of a list
+            column's rows when they have one ("O" for the scene's object count).
         nullable: Whether a tick may lack it.
         unit: Unit or meaning, for the docs.
     """
@@ -77,10 +86,21 @@ COLUMNS: tuple[Column, ...] = (
              "run") for s in STAGES),
     Column("errors", "vector", (3, L), True, "rows E_pos, E_l_pos, E_l_rot per link [m, m, rad]"),
     Column("safety", "string", unit="'waiting', 'running', 'hold' or 'damped'"),
+    Column("objects", "list", ("O", 13), True, "the scene's movable objects at the tick start, "
+           "per object x, y, z [m], qw, qx, qy, qz, vx, vy, vz (world) [m/s], wx, wy, wz (body "
+           "frame) [rad/s]"),
+    Column("scene", "string", nullable=True, unit="the task scene's name; null in 'none'"),
+    Column("scene_success", "int64", nullable=True, unit="1 once the task succeeded since the "
+           "scene's last reset, else 0"),
+    Column("scene_count", "int64", nullable=True, unit="the scene's tally (lifts, bounces in a "
+           "row, touched throws, kicks) since its last reset"),
 )
+OBJECT_STATE_SIZE = 13
+"""Values per object in the `objects` column (as `sim.scenes.OBJECT_STATE_SIZE`)."""
 
 
-def column_shape(column: Column, num_joints: int) -> tuple[int, ...]:
+def column_shape(column: Column, num_joints: int) -> tuple:
+    """The column's shape with "J" replaced by `num_joints` ("O", the object count, stays)."""
     return tuple(num_joints if d == "J" else d for d in column.shape)
 
 
@@ -131,7 +151,8 @@ class TickBatchBuilder:
         self._int_valid = {name: np.ones(n, bool) for name in self._int}
         self._float = {c.name: np.full(n, np.nan) for c in COLUMNS if c.kind == "float64"}
         self._str: dict[str, list] = {c.name: [] for c in COLUMNS if c.kind == "string"}
-        self._obs: list[np.ndarray | None] = []
+        self._lists: dict[str, list[np.ndarray | None]] = {c.name: [] for c in COLUMNS
+                                                           if c.kind == "list"}
 
     def _put(self, name: str, i: int, value) -> None:
         if value is None:
@@ -168,9 +189,19 @@ class TickBatchBuilder:
         for s in STAGES:
             value = stage.get(s)
             floats[f"stage_ms.{s}"][i] = np.nan if value is None else value
-        obs = record.observation
-        self._obs.append(None if obs is None else np.asarray(obs, float).reshape(-1))
+        for name in ("observation", "objects"):
+            value = getattr(record, name, None)
+            self._lists[name].append(None if value is None
+                                     else np.asarray(value, float).reshape(-1))
         strs["safety"].append(str(record.safety))
+        scene = getattr(record, "scene", None)
+        strs["scene"].append(None if scene is None else str(scene.scene))
+        for key, value in (("scene_success", None if scene is None else int(bool(scene.success))),
+                           ("scene_count", None if scene is None else int(scene.count))):
+            if value is None:
+                self._int_valid[key][i] = False
+            else:
+                ints[key][i] = value
         self.rows = i + 1
 
     @property
@@ -199,7 +230,7 @@ class TickBatchBuilder:
             elif c.kind == "string":
                 arrays.append(pa.array(self._str[c.name], pa.string()))
             else:
-                arrays.append(_list_array(self._obs))
+                arrays.append(_list_array(self._lists[c.name]))
         batch = pa.RecordBatch.from_arrays(arrays, schema=self.schema)
         self._reset()
         return batch

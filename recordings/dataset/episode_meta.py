@@ -4,7 +4,7 @@ and the episode's entry in meta/extremcontrol.json.
 Both come from the episode's own files: episode.json (task, calibration, the loop's meta:
 policy, base mode, timestep, tuning), manifest.json (status, dropped ticks), events.jsonl
 (recalibrations, tuning and policy changes) and one pass over its ticks (`EpisodeSummary`:
-the gains of the first tick, whether they stayed, the gaps).
+the gains of the first tick, whether they stayed, the gaps, the task scene's success).
 """
 
 from __future__ import annotations
@@ -44,6 +44,10 @@ EPISODE_COLUMNS: dict[str, pa.DataType] = {
     "recording/gaps": pa.int64(),
     "recording/missing_ticks": pa.int64(),
     "recording/dropped_ticks": pa.int64(),
+    "scene/name": pa.string(),
+    "scene/objects": pa.list_(pa.string()),
+    "scene/success": pa.bool_(),
+    "scene/first_success_frame": pa.int64(),
 }
 """The per-episode columns the export adds to LeRobot's episodes table, with their types."""
 
@@ -56,8 +60,18 @@ def _text(value) -> str | None:
     return None if value is None else str(value)
 
 
+def scene_columns(reader: EpisodeReader, summary: EpisodeSummary) -> dict:
+    """The `scene/*` values of one episode: its task scene, the bodies of
+    `observation.objects_state` in order, whether a frame had the task's success and the first
+    that had (null without objects: no task)."""
+    return {"scene/name": reader.scene, "scene/objects": reader.scene_objects,
+            "scene/success": summary.scene_success,
+            "scene/first_success_frame": summary.first_success_frame}
+
+
 def episode_columns(reader: EpisodeReader, summary: EpisodeSummary) -> dict:
-    """The `recording/*` values of one episode (keys and types as `EPISODE_COLUMNS`)."""
+    """The `recording/*` and `scene/*` values of one episode (keys and types as
+    `EPISODE_COLUMNS`)."""
     meta = reader.meta
     tuning = meta.get("tuning") if isinstance(meta.get("tuning"), dict) else {}
     manifest = reader.manifest or {}
@@ -85,6 +99,7 @@ def episode_columns(reader: EpisodeReader, summary: EpisodeSummary) -> dict:
         "recording/gaps": len(summary.gaps),
         "recording/missing_ticks": summary.missing_ticks,
         "recording/dropped_ticks": _number(manifest.get("dropped_ticks"), int),
+        **scene_columns(reader, summary),
     }
 
 
@@ -110,6 +125,7 @@ def episode_record(index: int, reader: EpisodeReader, summary: EpisodeSummary,
         "last_tick": summary.last_tick, "gaps": [list(g) for g in summary.gaps],
         "missing_ticks": summary.missing_ticks,
         "dropped_ticks": (reader.manifest or {}).get("dropped_ticks"),
+        "scene": {k.removeprefix("scene/"): v for k, v in scene_columns(reader, summary).items()},
         "events": reader.events(),
     })
 

@@ -10,6 +10,9 @@ tick over the policy rate, so an episode whose recording lacks ticks (the record
 when the disk fell behind) keeps its true timestamps, says so per frame
 (`complementary_info.flags`: ticks_missing_before) and per episode (`recording/gaps`,
 `recording/missing_ticks`), and the export warns on stderr.
+
+A dataset holds one task scene: its objects' state is one feature of one layout
+(`observation.objects_state`), so episodes of different scenes are refused together.
 """
 
 from __future__ import annotations
@@ -35,6 +38,7 @@ from recordings.dataset.frames import EpisodeFrames, EpisodeSummary
 from recordings.dataset.g1_names import LEROBOT_G1_MOTORS, lerobot_g1_order
 from recordings.dataset.lerobot_layout import (
     EXPORT_META_FILE,
+    HEAD_VIDEO_KEY,
     JOINT_NAMINGS,
     VIDEO_KEY,
     VIDEO_PATH,
@@ -60,8 +64,11 @@ class ExportCfg:
     joint_naming: "model": joints named `<joint>.pos`/`.vel` in the model's order, state = q, q̇
         and the pelvis (2J+13); "lerobot_g1": LeRobot's G1 names (`kLeftHipPitch.q`) in its
         motor order, state = the 29 q as LeRobot's `unitree_g1` robot has it.
-    video: Render a video per episode (MuJoCo offscreen; needs PyAV).
-    video_size: (width, height) of the video [px].
+    video: Render videos per episode (MuJoCo offscreen; needs PyAV): the third-person view,
+        and the head camera's with `head_video`.
+    video_size: (width, height) of the third-person video [px].
+    head_video: With `video`, also the head camera's video (`observation.images.head`,
+        `sim.head_camera.HEAD_IMAGE_SIZE`).
     vcodec: Video codec (LeRobot's default libsvtav1; "h264" also works).
     overwrite: Replace OUT if it exists.
     data_files_size_in_mb: Start a new data file past this size (LeRobot's default 100).
@@ -75,6 +82,7 @@ class ExportCfg:
     joint_naming: Literal["model", "lerobot_g1"] = "model"
     video: bool = False
     video_size: tuple[int, int] = (320, 240)
+    head_video: bool = True
     vcodec: str = "libsvtav1"
     overwrite: bool = False
     data_files_size_in_mb: int = 100
@@ -116,6 +124,39 @@ def _fps(readers: list[EpisodeReader]) -> int:
     return int(round(rate))
 
 
+def _scene(readers: list[EpisodeReader]) -> tuple[str, list[str]]:
+    """The task scene and object bodies the episodes share, or RecordingError naming which
+    episodes are in which scene."""
+    groups: dict[tuple[str, tuple[str, ...]], list[str]] = {}
+    for r in readers:
+        groups.setdefault((r.scene, tuple(r.scene_objects)), []).append(r.id)
+    if len(groups) > 1:
+        parts = []
+        for (scene, objects), ids in groups.items():
+            shown = ", ".join(ids[:3]) + (f" and {len(ids) - 3} more" if len(ids) > 3 else "")
+            parts.append(f"{scene!r}" + (f" [{', '.join(objects)}]" if objects else "")
+                         + f" ({shown})")
+        raise RecordingError("episodes of different task scenes cannot share a dataset (one "
+                             "objects layout): " + "; ".join(parts)
+                             + "; export each scene separately")
+    ((scene, objects),) = groups
+    return scene, list(objects)
+
+
+def _video_scene(scene: str, objects: list[str]) -> None:
+    """Refuse a scene this version cannot build for the video, or whose bodies differ."""
+    from sim.errors import SimError
+    from sim.scenes import scene_spec
+
+    try:
+        spec = scene_spec(scene)
+    except SimError as exc:
+        raise RecordingError(f"cannot render the video: {exc}") from None
+    if list(spec.objects) != objects:
+        raise RecordingError(f"cannot render the video: scene {scene!r} now has the objects "
+                             f"{list(spec.objects)}, the episodes were recorded with {objects}")
+
+
 def _chunks(reader: EpisodeReader, frames: EpisodeFrames, rows: int):
     """The episode's frames as feature arrays, in pieces of about `rows` frames."""
     for a in reader.iter_arrays(frames.columns, min_rows=rows):
@@ -133,8 +174,9 @@ def _index_columns(start: int, timestamps: np.ndarray, episode: int, task: int,
 
 def export_lerobot(cfg: ExportCfg, progress: bool = True,
                    on_progress: Callable[[dict], None] | None = None) -> dict:
-    """Write the dataset; returns a summary (out, episodes, frames, fps, tasks, video,
-    joint_naming, and `gaps`: {episode id: ticks missing} for the episodes with gaps).
+    """Write the dataset; returns a summary (out, episodes, frames, fps, tasks, video, videos
+    (the video keys), joint_naming, scene, and `gaps`: {episode id: ticks missing} for the
+    episodes with gaps).
 
     `progress` shows a bar on stderr; `on_progress` (e.g. the server's status) is called with
     {"episode" (1-based), "episodes", "stage" ("writing data" or "rendering video"),
@@ -150,13 +192,23 @@ def export_lerobot(cfg: ExportCfg, progress: bool = True,
     for r in readers:
         if r.joint_names != names:
             raise RecordingError(f"episode {r.id} has other joint names than {readers[0].id}")
+    scene, objects = _scene(readers)
     order = lerobot_g1_order(names) if cfg.joint_naming == "lerobot_g1" else None
     export_names = list(LEROBOT_G1_MOTORS) if order is not None else list(names)
     out = Path(cfg.out)
     if (out.is_file() or (out.is_dir() and any(out.iterdir()))) and not cfg.overwrite:
         raise RecordingError(f"{out} exists and is not empty (use --overwrite)")
     width, height = cfg.video_size
-    features = build_features(names, (height, width) if cfg.video else None, cfg.joint_naming)
+    head = None
+    if cfg.video:
+        _video_scene(scene, objects)
+        if cfg.head_video:
+            from sim.head_camera import HEAD_IMAGE_SIZE
+
+            head = HEAD_IMAGE_SIZE[::-1]  # (height, width)
+    features = build_features(names, (height, width) if cfg.video else None, cfg.joint_naming,
+                              objects, head)
+    video_keys = [k for k in (VIDEO_KEY, HEAD_VIDEO_KEY) if k in features]
     schema = arrow_schema(features)
     tmp = out.parent / f".{out.name}.tmp-{os.getpid()}"
     shutil.rmtree(tmp, ignore_errors=True)
@@ -176,7 +228,7 @@ def export_lerobot(cfg: ExportCfg, progress: bool = True,
             task = tasks.setdefault(reader.task, len(tasks))
             chunk, file = data.begin_episode()
             stats, summary = _export_episode(reader, index, task, offset, fps, order, data,
-                                             schema, features, cfg, bar)
+                                             schema, features, cfg, bar, scene, len(objects))
             length = summary.frames
             if summary.gaps:
                 gaps[reader.id] = summary.missing_ticks
@@ -184,19 +236,21 @@ def export_lerobot(cfg: ExportCfg, progress: bool = True,
                    "data/chunk_index": chunk, "data/file_index": file,
                    "dataset_from_index": offset, "dataset_to_index": offset + length}
             if cfg.video:
-                from recordings.dataset.video import render_episode_video
+                from recordings.dataset.video import render_episode_videos
 
-                path = tmp / VIDEO_PATH.format(video_key=VIDEO_KEY, chunk_index=video_file[0],
-                                               file_index=video_file[1])
+                paths = {key: tmp / VIDEO_PATH.format(video_key=key, chunk_index=video_file[0],
+                                                      file_index=video_file[1])
+                         for key in video_keys}
                 bar.stage(index + 1, "rendering video")
-                video = render_episode_video(reader.folder, path, width=width, height=height,
-                                             fps=fps, vcodec=cfg.vcodec, progress=progress)
-                stats[VIDEO_KEY] = {k: np.asarray(v) for k, v in video["stats"].items()}
-                features[VIDEO_KEY]["info"] = video["info"]
-                row |= {f"videos/{VIDEO_KEY}/chunk_index": video_file[0],
-                        f"videos/{VIDEO_KEY}/file_index": video_file[1],
-                        f"videos/{VIDEO_KEY}/from_timestamp": 0.0,
-                        f"videos/{VIDEO_KEY}/to_timestamp": video["duration_s"]}
+                videos = render_episode_videos(reader.folder, paths, size=(width, height),
+                                               fps=fps, vcodec=cfg.vcodec, progress=progress)
+                for key, video in videos.items():
+                    stats[key] = {k: np.asarray(v) for k, v in video["stats"].items()}
+                    features[key]["info"] = video["info"]
+                    row |= {f"videos/{key}/chunk_index": video_file[0],
+                            f"videos/{key}/file_index": video_file[1],
+                            f"videos/{key}/from_timestamp": 0.0,
+                            f"videos/{key}/to_timestamp": video["duration_s"]}
                 video_file = next_file(*video_file, cfg.chunks_size)
             row |= {"meta/episodes/chunk_index": 0, "meta/episodes/file_index": 0}
             row |= episode_columns(reader, summary)
@@ -220,15 +274,15 @@ def export_lerobot(cfg: ExportCfg, progress: bool = True,
         shutil.rmtree(tmp, ignore_errors=True)
         raise
     return {"out": str(out), "episodes": len(readers), "frames": offset, "fps": fps,
-            "tasks": len(tasks), "video": cfg.video, "joint_naming": cfg.joint_naming,
-            "gaps": gaps}
+            "tasks": len(tasks), "video": cfg.video, "videos": video_keys if cfg.video else [],
+            "joint_naming": cfg.joint_naming, "scene": scene, "gaps": gaps}
 
 
 def _export_episode(reader, index, task, offset, fps, order, data, schema, features, cfg,
-                    bar) -> tuple[dict, EpisodeSummary]:
+                    bar, scene, objects) -> tuple[dict, EpisodeSummary]:
     keys = [k for k, ft in features.items() if ft["dtype"] != "video"]
     stats = {k: StreamingStats(features[k]["shape"][0]) for k in keys}
-    first = EpisodeFrames(fps, order, reader.id, gains=True)
+    first = EpisodeFrames(fps, order, reader.id, gains=True, scene=scene, objects=objects)
     length = 0
     for chunk in _chunks(reader, first, cfg.row_group_rows):  # pass 1: moments and ranges
         n = len(chunk["action"])
@@ -237,7 +291,7 @@ def _export_episode(reader, index, task, offset, fps, order, data, schema, featu
             stats[k].update(chunk[k].reshape(n, -1))
         length += n
     start = 0
-    second = EpisodeFrames(fps, order, reader.id)
+    second = EpisodeFrames(fps, order, reader.id, scene=scene, objects=objects)
     for chunk in _chunks(reader, second, cfg.row_group_rows):  # pass 2: histograms and rows
         n = len(chunk["action"])
         chunk |= _index_columns(start, chunk["timestamp"], index, task, offset)

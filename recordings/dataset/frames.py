@@ -3,8 +3,8 @@
 `EpisodeFrames` is fed the episode's tick batches in order (as `EpisodeReader.iter_arrays`
 gives them) and keeps what spans batches: the previous tick (gaps, true timestamps) and the
 previous command pose (velocities). It also sums up what the episodes table stores per episode:
-the gains of the first tick and whether they stayed, and the gaps. The feature layout is in
-`recordings.dataset.lerobot_layout`.
+the gains of the first tick and whether they stayed, the gaps, and the task scene's success.
+The feature layout is in `recordings.dataset.lerobot_layout`.
 """
 
 from __future__ import annotations
@@ -15,10 +15,11 @@ import numpy as np
 
 from controller.links import NUM_LINKS
 from controller.quaternion import quat_to_rotvec
+from recordings.dataset.lerobot_layout import OBJECTS_KEY, SCENE_KEY
 from recordings.errors import RecordingError
 from server.loop.timing import STAGES
 
-__all__ = ["FRAME_COLUMNS", "GAIN_COLUMNS", "EpisodeFrames", "EpisodeSummary"]
+__all__ = ["FRAME_COLUMNS", "GAIN_COLUMNS", "SCENE_COLUMNS", "EpisodeFrames", "EpisodeSummary"]
 
 FRAME_COLUMNS = ["tick", "frame_seq", "q", "qd", "link_positions", "link_quats",
                  "pelvis_linear_velocity", "pelvis_angular_velocity", "action", "target_velocity",
@@ -26,6 +27,8 @@ FRAME_COLUMNS = ["tick", "frame_seq", "q", "qd", "link_positions", "link_quats",
 """The tick columns the frames are made of."""
 GAIN_COLUMNS = ["kp", "kd", "eta"]
 """The tick columns the summary's gains come from (read with `gains=True` only)."""
+SCENE_COLUMNS = ["objects", "scene_success", "scene_count"]
+"""The tick columns of a scene with objects (read only then; every episode reads `scene`)."""
 
 
 @dataclass
@@ -38,6 +41,9 @@ class EpisodeSummary:
         gaps: (frame_index, ticks missing right before it) for every gap in the recording.
         kp, kd, eta: (J,) gains of the first tick, in the export's joint order.
         gains_constant: Whether every tick had exactly those gains.
+        scene_success: A frame of a scene with objects had the task's success (None: no
+            objects, no task).
+        first_success_frame: The first such frame (None if none).
     """
 
     frames: int = 0
@@ -48,6 +54,8 @@ class EpisodeSummary:
     kd: np.ndarray | None = None
     eta: np.ndarray | None = None
     gains_constant: bool = True
+    scene_success: bool | None = None
+    first_success_frame: int | None = None
 
     @property
     def missing_ticks(self) -> int:
@@ -75,19 +83,27 @@ class EpisodeFrames:
             None to keep the model's order.
         episode: The episode's id, for error messages.
         gains: Also sum up the gains (the batches then hold `GAIN_COLUMNS` too).
+        scene: The episode's task scene (its meta); every frame must be in it.
+        objects: The scene's object count; > 0 adds `observation.objects_state` and
+            `complementary_info.scene` (the batches then hold `SCENE_COLUMNS` too).
 
     Raises (when called):
-        RecordingError: The ticks do not increase (then the recording is no time series).
+        RecordingError: The ticks do not increase (then the recording is no time series), or a
+            frame is in another scene than the episode's (the scene changed mid-episode), or
+            lacks its objects' state.
     """
 
     def __init__(self, fps: int, order: np.ndarray | None = None, episode: str = "?",
-                 gains: bool = False):
+                 gains: bool = False, scene: str = "none", objects: int = 0):
         self.fps = fps
         self.order = order
         self.episode = episode
         self.gains = gains
-        self.columns = FRAME_COLUMNS + GAIN_COLUMNS if gains else FRAME_COLUMNS
-        self.summary = EpisodeSummary()
+        self.scene = scene
+        self.objects = objects
+        self.columns = [*FRAME_COLUMNS, *(GAIN_COLUMNS if gains else ()), "scene",
+                        *(SCENE_COLUMNS if objects else ())]
+        self.summary = EpisodeSummary(scene_success=False if objects else None)
         self._prev_tick: int | None = None
         self._prev_pose: np.ndarray | None = None  # (6, 7) command pose of the previous frame
         self._prev_valid = False
@@ -157,9 +173,41 @@ class EpisodeFrames:
             out["observation.state"] = self._joints(a["q"])
             out["complementary_info.joint_velocity"] = self._joints(a["qd"])
             out["complementary_info.pelvis"] = pelvis
+        out |= self._scene(a, ticks)
         out = {k: v.astype(np.float32) for k, v in out.items()}
         out["timestamp"] = (ticks - s.first_tick) / self.fps
         self._prev_tick, self._prev_pose, self._prev_valid = int(ticks[-1]), pose[-1], valid[-1]
         s.frames += n
         s.last_tick = int(ticks[-1])
         return out
+
+    def _scene(self, a: dict[str, np.ndarray], ticks: np.ndarray) -> dict[str, np.ndarray]:
+        """The object features of a batch; checks every frame is in the episode's scene."""
+        s = self.summary
+        expected = None if self.scene == "none" else self.scene
+        scenes = a.get("scene")  # always in `self.columns`; a caller's own batch may lack it
+        other = np.zeros(len(ticks), bool) if scenes is None else np.array(
+            [v != expected for v in scenes], bool)
+        if other.any():
+            i = int(np.argmax(other))
+            raise RecordingError(
+                f"episode {self.episode}: frame {s.frames + i} (tick {ticks[i]}) is in scene "
+                f"{a['scene'][i] or 'none'!r}, the episode started in {self.scene!r}: the scene "
+                "changed mid-episode, so its frames have no one layout; record one scene per "
+                "episode")
+        if not self.objects:
+            return {}
+        objects = a["objects"]
+        n = len(objects)
+        missing = np.isnan(objects).any(axis=(1, 2)) | (a["scene_success"] < 0)
+        if missing.any():
+            i = int(np.argmax(missing))
+            raise RecordingError(f"episode {self.episode}: frame {s.frames + i} (tick "
+                                 f"{ticks[i]}) has no object state")
+        success = a["scene_success"] > 0
+        if success.any():
+            if s.first_success_frame is None:
+                s.first_success_frame = s.frames + int(np.argmax(success))
+            s.scene_success = True
+        return {OBJECTS_KEY: objects.reshape(n, -1),
+                SCENE_KEY: np.stack([success, a["scene_count"]], axis=1)}

@@ -25,8 +25,15 @@ naming `kLeftHipPitch.q`/`.dq` in LeRobot's G1 motor order):
     complementary_info.flags             targets_valid, new_frame, ticks_missing_before
     complementary_info.joint_velocity    (lerobot_g1 only) q̇ (29) [rad/s]
     complementary_info.pelvis            (lerobot_g1 only) the 13 pelvis values of the model state
+    observation.objects_state       (scenes with objects only) per object (`scene/objects`
+                                    order): x, y, z [m], qw, qx, qy, qz, vx, vy, vz (world)
+                                    [m/s], wx, wy, wz (body frame) [rad/s]
+    complementary_info.scene        (scenes with objects only) success (0/1), count
     timestamp, frame_index, episode_index, index, task_index   (LeRobot's own columns)
-    observation.images.render       (with --video) the robot rendered from the recorded states
+    observation.images.render       (with --video) the robot and the objects rendered from the
+                                    recorded states, a third-person view following the pelvis
+    observation.images.head         (with --video) the same seen from the head camera (the
+                                    D435i's mount, sim/head_camera.py), 256 x 144
 
 LeRobot feeds `observation.*` to policies (`observation.environment_state` as the environment
 state ACT and Diffusion take) and `action` as the target; it carries `complementary_info.*`
@@ -43,11 +50,18 @@ from controller.links import LINK_NAMES
 from recordings.dataset.g1_names import LEROBOT_G1_MOTORS
 from server.loop.timing import STAGES
 
-__all__ = ["CODEBASE_VERSION", "JOINT_NAMINGS", "VIDEO_KEY", "build_features", "to_arrow"]
+__all__ = ["CODEBASE_VERSION", "HEAD_VIDEO_KEY", "JOINT_NAMINGS", "OBJECTS_KEY", "SCENE_KEY",
+           "VIDEO_KEY", "build_features", "to_arrow"]
 
 CODEBASE_VERSION = "v3.0"
 ROBOT_TYPE = "unitree_g1"
 VIDEO_KEY = "observation.images.render"
+HEAD_VIDEO_KEY = "observation.images.head"
+OBJECTS_KEY = "observation.objects_state"
+SCENE_KEY = "complementary_info.scene"
+OBJECT_AXES = ("x", "y", "z", "qw", "qx", "qy", "qz", "vx", "vy", "vz", "wx", "wy", "wz")
+"""Names of an object's 13 values, the order of the tick table's `objects` rows."""
+SCENE_NAMES = ["success", "count"]
 DATA_PATH = "data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet"
 VIDEO_PATH = "videos/{video_key}/chunk-{chunk_index:03d}/file-{file_index:03d}.mp4"
 EPISODES_PATH = "meta/episodes/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet"
@@ -73,8 +87,15 @@ def environment_state_names() -> list[str]:
     return pose + velocity
 
 
-def feature_names(joint_names: list[str], joint_naming: str = "model") -> dict[str, list[str]]:
-    """Names of every vector feature, by key (the joints in the export's order)."""
+def objects_state_names(objects: list[str]) -> list[str]:
+    """Names of `observation.objects_state`: `<body>.x` ... `<body>.wz` per object."""
+    return [f"{body}.{a}" for body in objects for a in OBJECT_AXES]
+
+
+def feature_names(joint_names: list[str], joint_naming: str = "model",
+                  objects: list[str] | None = None) -> dict[str, list[str]]:
+    """Names of every vector feature, by key (the joints in the export's order); `objects`:
+    the scene's movable bodies (none: no object features)."""
     if joint_naming == "lerobot_g1":
         joints = list(LEROBOT_G1_MOTORS)
         names = {"observation.state": [f"{m}.q" for m in joints],
@@ -90,18 +111,25 @@ def feature_names(joint_names: list[str], joint_naming: str = "model") -> dict[s
     names["observation.environment_state"] = environment_state_names()
     names["complementary_info.latency_ms"] = list(STAGES)
     names["complementary_info.flags"] = list(FLAG_NAMES)
+    if objects:
+        names[OBJECTS_KEY] = objects_state_names(objects)
+        names[SCENE_KEY] = list(SCENE_NAMES)
     return names
 
 
 def build_features(joint_names: list[str], video: tuple[int, int] | None = None,
-                   joint_naming: str = "model") -> dict:
-    """The `features` of info.json; `video` is (height, width) of the rendered video."""
+                   joint_naming: str = "model", objects: list[str] | None = None,
+                   head: tuple[int, int] | None = None) -> dict:
+    """The `features` of info.json; `video` is (height, width) of the rendered third-person
+    video, `head` that of the head camera's (None: no such video); `objects` the scene's
+    movable bodies."""
     features = {key: {"dtype": "float32", "shape": [len(names)], "names": names}
-                for key, names in feature_names(joint_names, joint_naming).items()}
-    if video is not None:
-        height, width = video
-        features[VIDEO_KEY] = {"dtype": "video", "shape": [height, width, 3],
-                               "names": ["height", "width", "channels"], "info": None}
+                for key, names in feature_names(joint_names, joint_naming, objects).items()}
+    for key, size in ((VIDEO_KEY, video), (HEAD_VIDEO_KEY, head)):
+        if size is not None:
+            height, width = size
+            features[key] = {"dtype": "video", "shape": [height, width, 3],
+                             "names": ["height", "width", "channels"], "info": None}
     return {**features, **DEFAULT_FEATURES}
 
 

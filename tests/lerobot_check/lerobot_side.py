@@ -12,8 +12,9 @@ episode reader) and checks, with LeRobot's own code:
 * delta_timestamps: windows inside an episode equal the reference shifted, at the ends they are
   padded (`<key>_is_pad`) with the end frame repeated;
 * DataLoader with 2 workers: every frame exactly once over an epoch, values intact;
-* video: each frame decoded at its row's (true) timestamp, with LeRobot's default backend and
-  with pyav, equal to the frames PyAV decodes in the project's venv;
+* video: each frame of both videos (third person, head camera) decoded at its row's (true)
+  timestamp, with LeRobot's default backend and with pyav, equal to the frames PyAV decodes in
+  the project's venv;
 * ACT: `make_policy(ACTConfig(...), ds_meta=...)` from the metadata with no renaming (the
   operator's command is the environment state), and `train_steps` CPU training steps with
   LeRobot's pre-processor: finite loss that falls.
@@ -35,7 +36,8 @@ import torch
 
 VECTOR_KEYS = ("observation.state", "observation.environment_state", "action",
                "complementary_info.target_velocity", "complementary_info.latency_ms",
-               "complementary_info.flags")
+               "complementary_info.flags", "observation.objects_state",
+               "complementary_info.scene")
 INDEX_KEYS = ("timestamp", "frame_index", "episode_index", "index", "task_index")
 
 
@@ -75,7 +77,8 @@ def expected_arrays(ds, ref, plan) -> dict[str, np.ndarray]:
     require(ds.meta.features["action"]["names"] == [f"{m}.q" for m in motors],
             "action names are not LeRobot's G1 `<motor>.q`")
     out = {k: ref[k] for k in ("observation.environment_state", "complementary_info.latency_ms",
-                               "complementary_info.flags", "timestamp")}
+                               "complementary_info.flags", "observation.objects_state",
+                               "complementary_info.scene", "timestamp")}
     out["observation.state"] = ref["model.q"][:, order]
     out["action"] = ref["action"][:, order]
     out["complementary_info.target_velocity"] = ref["complementary_info.target_velocity"][:, order]
@@ -165,23 +168,26 @@ def check_video(plan, ref) -> dict:
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
     from lerobot.utils.import_utils import get_safe_default_video_backend
 
-    key = "observation.images.render"
-    times = ref["video_times"]
-    frames = ref["video"].astype(np.float32) / 255.0  # (n, H, W, 3) in [0, 1]
+    videos = {"observation.images.render": "video", "observation.images.head": "head_video"}
     result = {"default_backend": get_safe_default_video_backend()}
     for backend in dict.fromkeys([result["default_backend"], "pyav"]):
         ds = LeRobotDataset(plan["repo_id"], root=plan["root"], video_backend=backend)
-        require(len(ds) == len(times), f"{len(ds)} rows, {len(times)} video frames")
-        worst = 0.0
-        for i in range(len(ds)):
-            item = ds[i]
-            require(abs(float(item["timestamp"]) - times[i]) < 1e-4,
-                    f"row {i} at {float(item['timestamp'])} s, its video frame at {times[i]} s")
-            image = item[key].numpy()  # (3, H, W)
-            require(image.shape == (3, *frames.shape[1:3]), f"frame shape {image.shape}")
-            worst = max(worst, float(np.abs(image.transpose(1, 2, 0) - frames[i]).max()))
-        require(worst <= 1.0 / 255 + 1e-6, f"{backend}: decoded frames differ by {worst}")
-        result[backend] = {"frames": len(ds), "max_abs_diff": worst}
+        result[backend] = {}
+        for key, name in videos.items():
+            times = ref[f"{name}_times"]
+            frames = ref[name].astype(np.float32) / 255.0  # (n, H, W, 3) in [0, 1]
+            require(len(ds) == len(times), f"{len(ds)} rows, {len(times)} {key} frames")
+            worst = 0.0
+            for i in range(len(ds)):
+                item = ds[i]
+                require(abs(float(item["timestamp"]) - times[i]) < 1e-4,
+                        f"row {i} at {float(item['timestamp'])} s, its {key} frame at "
+                        f"{times[i]} s")
+                image = item[key].numpy()  # (3, H, W)
+                require(image.shape == (3, *frames.shape[1:3]), f"{key} shape {image.shape}")
+                worst = max(worst, float(np.abs(image.transpose(1, 2, 0) - frames[i]).max()))
+            require(worst <= 1.0 / 255 + 1e-6, f"{backend}: decoded {key} differs by {worst}")
+            result[backend][key] = {"frames": len(ds), "max_abs_diff": worst}
     return result
 
 

@@ -1,9 +1,10 @@
 """`make lerobot-check`: the project's exports checked by LeRobot 0.6.1 itself.
 
 Runs in the project's venv (Python 3.11): records episodes with the project's own recorder (two
-from the real lock-step loop through `recordings.attach`, the synthetic operator driving it,
-with a tuning change in the second; one from synthetic ticks with ticks missing, as the
-recorder leaves when the disk falls behind), exports three datasets with the project's exporter
+from the real lock-step loop through `recordings.attach` in the `box` task scene, the synthetic
+operator driving it, with a tuning change in the second; one from synthetic ticks with ticks
+missing, as the recorder leaves when the disk falls behind, with a synthetic box state), exports
+three datasets with the project's exporter
 (state only with the model's joint names; the same with LeRobot's G1 names; the gappy episode
 with video), and writes reference arrays computed from the project's episode reader (raw tick
 columns, combined here with plain numpy, not with the exporter's code) to .npz files. Then it
@@ -39,7 +40,9 @@ FPS = 50
 STAGES = ("ingest_wait", "mapping", "observation", "policy", "pd_apply")
 COLUMNS = ["tick", "frame_seq", "q", "qd", "link_positions", "link_quats",
            "pelvis_linear_velocity", "pelvis_angular_velocity", "action", "target_velocity",
-           "target_positions", "target_quats", *(f"stage_ms.{s}" for s in STAGES)]
+           "target_positions", "target_quats", *(f"stage_ms.{s}" for s in STAGES), "objects",
+           "scene_success", "scene_count"]
+SCENE = "box"  # every episode in it: a dataset holds one scene
 
 
 def record_loop_episodes(root: Path) -> list[str]:
@@ -51,7 +54,7 @@ def record_loop_episodes(root: Path) -> list[str]:
     from server.operators.streams import SyntheticStream
     from server.operators.synthetic_operator import HumanBody, MotionCfg, SyntheticOperator
 
-    cfg = LoopCfg(realtime=False, source="synthetic")
+    cfg = LoopCfg(realtime=False, source="synthetic", scene=SCENE)
     stream = SyntheticStream(SyntheticOperator(HumanBody(), MotionCfg(motion="reciprocate")),
                              source="synthetic", rate_hz=120.0)
     loop = TeleopLoop(cfg, FrameStore(stale_after_s=cfg.safety.stale_after_s), stream=stream)
@@ -76,10 +79,14 @@ def record_loop_episodes(root: Path) -> list[str]:
 
 def record_gappy_episode(root: Path, joint_names: list[str]) -> str:
     """Synthetic ticks with two gaps (ticks 10-14 and 21 missing), the pelvis walking sideways
-    so the video changes from frame to frame. Short: rendering costs ~0.5-1 s a frame on 2 CPU
+    so the video changes from frame to frame, the box sliding across the table (succeeded from
+    tick 20). Short: rendering costs ~0.5-1 s a frame on 2 CPU
     cores."""
+    from sim.scenes import BOX_REST, SceneStatus
+
     meta = {"joint_names": joint_names, "policy_hz": float(FPS), "policy": "synthetic",
-            "base_mode": "free", "timestep": 0.001, "source": "synthetic"}
+            "base_mode": "free", "timestep": 0.001, "source": "synthetic", "scene": SCENE,
+            "scene_objects": ["box"]}
     with Recorder(root) as recorder:
         episode = recorder.start("synthetic, with ticks missing", None, meta)
         for k in range(30):
@@ -89,8 +96,12 @@ def record_gappy_episode(root: Path, joint_names: list[str]) -> str:
             links, quats = tick.link_positions.copy(), tick.link_quats.copy()
             links[0] = [0.0, 0.04 * k, 0.78]
             quats[0] = [1.0, 0.0, 0.0, 0.0]
-            recorder.on_tick(dataclasses.replace(tick, q=0.3 * np.sin(0.1 * k + np.arange(29)),
-                                                 link_positions=links, link_quats=quats))
+            box = np.array([[BOX_REST[0], 0.01 * k, BOX_REST[2], 1, 0, 0, 0, 0, 0.5, 0, 0, 0,
+                             0]])  # sliding across the table at 0.5 m/s
+            recorder.on_tick(dataclasses.replace(
+                tick, q=0.3 * np.sin(0.1 * k + np.arange(29)), link_positions=links,
+                link_quats=quats, objects=box,
+                scene=SceneStatus(SCENE, success=k >= 20, count=int(k >= 20))))
         recorder.stop()
     return episode
 
@@ -142,6 +153,8 @@ def reference(episodes: list[EpisodeReader]) -> dict[str, np.ndarray]:
             "complementary_info.latency_ms": np.nan_to_num(
                 np.stack([a[f"stage_ms.{s}"] for s in STAGES], axis=1)),
             "complementary_info.flags": np.stack([valid, a["frame_seq"] >= 0, missing], axis=1),
+            "observation.objects_state": a["objects"].reshape(n, -1),
+            "complementary_info.scene": np.stack([a["scene_success"], a["scene_count"]], axis=1),
             "timestamp": (a["tick"] - a["tick"][0]) / FPS,
             "model.q": a["q"], "model.qd": a["qd"],
         }
@@ -150,15 +163,22 @@ def reference(episodes: list[EpisodeReader]) -> dict[str, np.ndarray]:
     return {k: np.concatenate(v).astype(np.float32) for k, v in parts.items()}
 
 
+VIDEOS = {"observation.images.render": "video", "observation.images.head": "head_video"}
+
+
 def video_reference(dataset: Path) -> dict[str, np.ndarray]:
-    """The dataset's video decoded with PyAV in this venv: frames (uint8) and their times."""
+    """The dataset's videos (third person, head camera) decoded with PyAV in this venv: frames
+    (uint8) and their times, as "video"/"video_times" and "head_video"/"head_video_times"."""
     import av
 
-    (path,) = sorted((dataset / "videos").rglob("*.mp4"))
-    with av.open(str(path)) as container:
-        decoded = list(container.decode(container.streams.video[0]))
-    return {"video": np.stack([f.to_ndarray(format="rgb24") for f in decoded]),
-            "video_times": np.array([float(f.time) for f in decoded])}
+    out = {}
+    for key, name in VIDEOS.items():
+        (path,) = sorted((dataset / "videos" / key).rglob("*.mp4"))
+        with av.open(str(path)) as container:
+            decoded = list(container.decode(container.streams.video[0]))
+        out[name] = np.stack([f.to_ndarray(format="rgb24") for f in decoded])
+        out[f"{name}_times"] = np.array([float(f.time) for f in decoded])
+    return out
 
 
 def main(argv=None) -> int:
