@@ -1,15 +1,20 @@
 """The operator's web console (viser): a 3D view of the robot and the panels that drive the loop.
 
 `ConsoleServer(loop, host, port).start()` serves it; the server runtime does this when
-`ServeCfg.console` is set. Three kinds of threads, none of them the loop's:
+`ServeCfg.console` is set. Four kinds of threads, none of them the loop's:
 
 - viser's thread pool runs GUI callbacks; they only submit commands (`ClientSession.send`);
 - the console's workers wait for the loop's answers and show them (and run no GUI callback);
 - a render thread draws the newest snapshot at `render_hz` (only while a browser watches), and a
-  refresh thread updates every browser's read-outs at `refresh_hz` from one `gather(loop)`.
+  refresh thread updates every browser's read-outs at `refresh_hz` from one `gather(loop)`;
+- a head-camera thread renders the G1's head camera from the newest snapshot at
+  `head_camera_hz` (only while a browser watches) and shows it on every Scene tab. It has its
+  own thread because a picture costs ~0.1 s of CPU without a GPU: on the render thread it would
+  hold the 3D view back every time, and its OpenGL context must stay on one thread.
 
 The console never touches the simulation: it reads `loop.snapshot`, the tuning in force, the
-timings and the stream health, and it draws the model's meshes from its own MjData.
+timings and the stream health, and it draws the model's meshes and the head camera's pictures
+from its own MjData (console/scene.py, console/head_view.py).
 """
 
 from __future__ import annotations
@@ -26,8 +31,10 @@ import viser
 
 from console.config import ConsoleCfg
 from console.control import ControlArbiter, browser_name
+from console.head_view import HeadView
 from console.history import RollingSeries
 from console.layout import build_session, warm_icons
+from console.panels.scene_panel import ScenePanel
 from console.picture import calibration_pose_image
 from console.scene import RobotScene, ViewState
 from console.session import ClientSession
@@ -69,6 +76,9 @@ class ConsoleServer:
         self._wake = threading.Event()
         self._threads: list[threading.Thread] = []
         self.render_ms: list[float] = []
+        # Made, used and closed on the head-camera thread only (an OpenGL context is a thread's).
+        self.head = HeadView()
+        self.head_picture: np.ndarray | None = None  # the newest, for a browser that connects
         self._tuning_seen = loop.tuning
         self._tuning_changed_at: float | None = None
 
@@ -94,7 +104,8 @@ class ConsoleServer:
         self.server.on_client_connect(self._connect)
         self.server.on_client_disconnect(self._disconnect)
         for name, target in (("console-render", self._render_loop),
-                             ("console-refresh", self._refresh_loop)):
+                             ("console-refresh", self._refresh_loop),
+                             ("console-head", self._head_loop)):
             thread = threading.Thread(target=target, name=name, daemon=True)
             thread.start()
             self._threads.append(thread)
@@ -225,6 +236,37 @@ class ConsoleServer:
             self.scene.update(snapshot)
         self.render_ms.append(1e3 * (time.perf_counter() - start))
         del self.render_ms[:-1000]
+
+    def _head_loop(self) -> None:
+        last_tick = -1
+        try:
+            while not self._stop.is_set():
+                rate = self.cfg.head_camera_hz  # read each time: settable live
+                due = time.monotonic() + (1.0 / rate if rate > 0 else 0.5)
+                if rate > 0 and self._sessions:
+                    snapshot = self.loop.snapshot
+                    if snapshot.tick != last_tick:
+                        last_tick = snapshot.tick
+                        try:
+                            self.render_head(snapshot)
+                        except Exception:  # noqa: BLE001 - the console outlives a bad picture
+                            log.exception("head camera picture failed")
+                self._stop.wait(max(0.0, due - time.monotonic()))
+        finally:
+            self.head.close()
+
+    def render_head(self, snapshot) -> np.ndarray | None:
+        """Render `snapshot` from the head camera and show it on every Scene tab (the
+        head-camera thread; None when there is no picture: `self.head.note` says why)."""
+        picture = self.head.render(self.loop.sim.model, snapshot)
+        if picture is None:
+            return None
+        self.head_picture = picture
+        for session in self.sessions():
+            for panel in session.panels:
+                if isinstance(panel, ScenePanel):
+                    panel.show_head(picture)
+        return picture
 
     def _refresh_loop(self) -> None:
         sampled_at = 0.0

@@ -21,6 +21,9 @@ class ConsoleCfg:
         command_timeout_s: How long an answer from the loop is awaited [s].
         stage_window_ticks: Ticks the per-stage latency covers.
         camera_offset_m: Initial camera position relative to what it looks at [m].
+        head_camera_hz: Pictures per second of the G1's head camera on the Scene tab, rendered
+            in the console process while a browser watches (0: off). One picture costs
+            ~0.1 s of CPU under software OpenGL (llvmpipe), so a few per second.
     """
 
     render_hz: float = 30.0
@@ -32,3 +35,4 @@ class ConsoleCfg:
     command_timeout_s: float = 5.0
     stage_window_ticks: int = 500
     camera_offset_m: tuple[float, float, float] = (2.3, -1.5, 0.45)
+    head_camera_hz: float = 2.0

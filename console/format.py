@@ -8,6 +8,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 
+from console.scene_readout import scene_header_text
 from console.theory_readout import fmt_ms
 
 STAGE_LABELS: dict[str, str] = {
@@ -134,13 +135,16 @@ def calibration_markdown(summary: Mapping | None, name: str | None) -> str:
 
 def status_line(snapshot_safety: str, reason: str, status: Mapping,
                 health: Mapping[str, object] | None = None) -> str:
-    """One line for the top of the panel: safety, policy, base mode, source and its health."""
+    """One line for the top of the panel: safety, policy, base mode, source and its health, and
+    the task scene with its success when there is one."""
     icon = SAFETY_ICONS.get(snapshot_safety, "")
     why = f" — {reason}" if reason else ""
     source = status.get("source", "?")
     source_text = source_health_text(health, source) if health is not None else source
+    scene = scene_header_text(status.get("scene"))
     return (f"{icon} **{snapshot_safety}**{why} · policy {status.get('policy', '?')} "
-            f"({status.get('base_mode', '?')}) · source {source_text}")
+            f"({status.get('base_mode', '?')}) · source {source_text}"
+            + (f" · {scene}" if scene else ""))
 
 
 def activity_line(status: Mapping) -> str:
@@ -150,7 +154,7 @@ def activity_line(status: Mapping) -> str:
     if recording:
         parts.append(recording)
     for item in (status.get("commands") or {}).get("preparing", ()):
-        if item.startswith("policy "):
+        if item.startswith(("policy ", "scene ")):  # both rebuild the simulation
             parts.append(f"⏳ switching to {item} (building it; the robot restarts standing)")
         else:
             parts.append(f"⏳ preparing {item}")

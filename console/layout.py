@@ -8,20 +8,22 @@ from console.panels.calibration_panel import CalibrationPanel
 from console.panels.header_panel import HeaderPanel
 from console.panels.metrics_panel import MetricsPanel
 from console.panels.recording_panel import RecordingPanel
+from console.panels.scene_panel import ScenePanel
 from console.panels.source_panel import SourcePanel
 from console.panels.tuning_panel import TuningPanel
 from console.panels.view_panel import ViewPanel
 from console.session import ClientSession
 
 TABS = (("Calibrate", CalibrationPanel), ("Tune", TuningPanel), ("Latency", MetricsPanel),
-        ("Source", SourcePanel), ("Record", RecordingPanel), ("View", ViewPanel))
+        ("Source", SourcePanel), ("Scene", ScenePanel), ("Record", RecordingPanel),
+        ("View", ViewPanel))
 PANEL_WIDTH_PX = 520  # wide enough for the tables and the tab row on one line
 # Every icon the panels use. viser reads each from a zip of ~5000 icons the first time (opening
 # the zip costs ~30 ms of the interpreter lock); reading them when the console starts, before
 # the loop runs, keeps that out of the first page load (tests/console check the list is whole).
 ICONS: tuple[str, ...] = (
     "USER", "DEVICE_FLOPPY", "FOLDER_OPEN", "HAND_STOP", "PLAYER_RECORD", "PLAYER_STOP", "TRASH",
-    "DOWNLOAD", "PLUG", "ROUTE", "PLAYER_PLAY", "ROBOT", "CAMERA")
+    "DOWNLOAD", "PLUG", "ROUTE", "PLAYER_PLAY", "ROBOT", "CAMERA", "CUBE", "REFRESH")
 
 
 def warm_icons() -> None:
@@ -38,7 +40,7 @@ def tab_order(calibrated: bool) -> tuple:
     if not calibrated:
         return TABS
     first = dict(TABS)
-    order = ("Latency", "Tune", "Source", "Record", "Calibrate", "View")
+    order = ("Latency", "Tune", "Source", "Scene", "Record", "Calibrate", "View")
     return tuple((label, first[label]) for label in order)
 
 

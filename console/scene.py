@@ -167,13 +167,18 @@ class RobotScene:
 
     def can_draw(self, model: mujoco.MjModel) -> bool:
         """Whether this scene draws `model`'s states: the same joints (qpos layout) and the same
-        geometry on the same bodies (a harness's mocap target without geometry may differ)."""
+        geometry on the same bodies (a harness's mocap target without geometry may differ).
+        Shapes, sizes, meshes and colours count: two task scenes can each add one ball (the
+        `kick` and `catch` scenes), alike in every count but not in look."""
         if model.nq != self.model.nq or model.ngeom != self.model.ngeom:
             return False
         shared = min(model.nbody, self.model.nbody)
         geoms_on = model.geom_bodyid
         return (bool(np.all(geoms_on == self.model.geom_bodyid)) and int(geoms_on.max()) < shared
-                and bool(np.array_equal(model.jnt_qposadr, self.model.jnt_qposadr)))
+                and bool(np.array_equal(model.jnt_qposadr, self.model.jnt_qposadr))
+                and all(np.array_equal(getattr(model, name), getattr(self.model, name))
+                        for name in ("geom_type", "geom_size", "geom_dataid", "geom_rgba",
+                                     "geom_pos", "geom_quat")))
 
     def update(self, snapshot: Snapshot) -> bool:
         """Draw `snapshot`; False (nothing drawn) if its qpos does not fit this model."""
@@ -204,7 +209,8 @@ class RobotScene:
         rgb = STALE_RGB if marks.stale else OPERATOR_RGB
         if rgb != self._operator_rgb:
             self._operator_dots.batched_colors = np.tile(np.array(rgb, np.uint8), (6, 1))
-            self._operator_bones.colors = rgb
+            # An array: this viser's colour setter takes no tuple (only its constructor does).
+            self._operator_bones.colors = np.array(rgb, np.uint8)
             self._operator_rgb = rgb
         if operator is not None and self.view.operator:
             self._operator_label.position = np.asarray(operator[1]) + LABEL_LIFT_M

@@ -34,7 +34,7 @@ COMMAND_TITLES: dict[str, str] = {
     "Calibrate": "Calibration", "SaveCalibration": "Save calibration",
     "LoadCalibration": "Load calibration", "SetTuning": "Tuning", "SetSource": "Source",
     "SetPolicy": "Policy", "SetMotion": "Synthetic motion", "Resume": "Resume",
-    "Recording": "Recording"}
+    "Recording": "Recording", "SetScene": "Scene", "ResetScene": "Scene reset"}
 
 
 def command_title(command: Command) -> str:

@@ -77,6 +77,7 @@ def served(tmp_path_factory):
     # take seconds; the 3D view stays paused while the test drives the panels, and runs at its
     # normal rate for the screenshot.
     server.console.cfg.render_hz = 0.0
+    server.console.cfg.head_camera_hz = 0.0  # ~0.1 s of a core per picture; tested elsewhere
     api = httpx.Client(base_url=f"http://127.0.0.1:{cfg.api_port}", timeout=10.0)
     yield server, api
     api.close()
