@@ -167,3 +167,26 @@ def test_head_camera_sees_the_box_on_the_table():
                              & (p[..., 0] - p[..., 2] > 120)))
     assert pictures["box"].shape == (144, 256, 3)
     assert orange(pictures["box"]) > 0.05 and orange(pictures["none"]) < 0.005
+
+
+def test_catch_counts_a_throw_a_hand_deflected_and_not_one_the_chest_did():
+    sim = G1Sim(G1ModelCfg(base_mode="fixed", scene="catch"))
+    sim.reset("calibration")
+    sim.scene._waiting = False  # thrown: the test moves the ball itself
+    hand = sim.data.xpos[sim.model.body("right_wrist_yaw_link").id].copy()
+    chest = sim.data.xpos[sim.model.body("torso_link").id] + [0.15, 0.0, 0.1]
+
+    def ball(position, velocity):
+        state = np.zeros(13)
+        state[:3], state[3], state[7:10] = position, 1.0, velocity
+        sim.scene.set_object_state(sim.data, state)
+        sim.data.time += 0.02
+        return sim.scene_status()
+
+    # Flying in, then bounced off the chest: a hit, but no hand near its path.
+    ball(chest + [0.08, 0, 0], [-4.0, 0, 0])
+    assert ball(chest + [0.02, 0, 0], [1.0, 0, 0]).count == 0
+    # Flying past the hand between two ticks and turned back by it: touched.
+    ball(hand + [0.10, 0, 0.02], [-4.0, 0, 0])
+    caught = ball(hand + [-0.02, 0, 0.02], [0.5, 0, -0.2])
+    assert caught.count == 1 and caught.success
