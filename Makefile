@@ -14,7 +14,7 @@ export MUJOCO_GL ?= egl
 
 RUN_ARGS ?=
 
-.PHONY: run test install install-test lint bench clean lerobot-check
+.PHONY: run test install install-test lint bench clean lerobot-check train-check
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -70,6 +70,12 @@ $(LEROBOT_VENV)/.installed: $(LEROBOT_REQ)
 
 lerobot-check: install-test $(LEROBOT_VENV)/.installed
 	$(BIN)/python tests/lerobot_check/run_check.py --lerobot-python $(LEROBOT_VENV)/bin/python
+
+# The learned policy's training pipeline end to end, the CI variant (docs/training.md): DAgger
+# from the loco-ik expert continuing the shipped student for under 3 minutes, then a 10 s run of
+# it in the loop that must stay up. Exits 1 when it falls.
+train-check: install-test
+	$(BIN)/extremcontrol train student --quick
 
 clean:
 	rm -rf $(VENV) .pytest_cache .hypothesis

@@ -3,9 +3,10 @@
 The loop builds policies from it, and the API, the command-line help and the console list what it
 holds, so adding a policy is one module with a builder and one `register_policy` call below.
 
-A name is either a plain registered name (`ik`, `loco-ik`) or `NAME:ARGUMENT` for a policy that
-takes an argument (`checkpoint:PATH`). Builders are named as "module:function" strings and
-imported only when the policy is built, so listing the registry loads no network or solver.
+A name is either a plain registered name (`ik`, `loco-ik`, `student`) or `NAME:ARGUMENT` for a
+policy that takes an argument (`checkpoint:PATH`, `student:PATH`). Builders are named as
+"module:function" strings and imported only when the policy is built, so listing the registry
+loads no network or solver.
 
 A builder has the signature ``build(sim: G1Sim, argument: str | None) -> Policy``. A policy whose
 floating-base mode depends on its argument (a checkpoint carries it in its metadata) names a
@@ -17,6 +18,7 @@ from __future__ import annotations
 import importlib
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 from typing import TYPE_CHECKING
 
 from policies.errors import PolicyError
@@ -154,6 +156,12 @@ def make_policy(name: str, sim: G1Sim) -> Policy:
 
 
 # --------------------------------------------------------------------------- built-in policies
+def _shipped_student() -> Path:
+    # Where `student` without PATH looks (policies/training/student_policy.py: SHIPPED_STUDENT;
+    # not imported here, so that listing the registry loads no runtime).
+    return Path(__file__).resolve().parent / "checkpoints" / "student.onnx"
+
+
 register_policy(PolicySpec(
     name="ik", summary="whole-body IK on the six link targets, the pelvis carried by a harness",
     builder="policies.ik_policy:build_ik_policy", base_mode="harness"))
@@ -166,3 +174,10 @@ register_policy(PolicySpec(
     name="checkpoint", summary="a trained checkpoint (.pt or .onnx) of the paper's interface",
     builder="policies.checkpoint:build_checkpoint_policy",
     base_mode_of="policies.checkpoint:checkpoint_base_mode", argument="PATH"))
+register_policy(PolicySpec(
+    name="student", summary="the learned whole-body student (one MLP, the paper's observation, "
+    "free base); PATH: another student ONNX. Without PATH the shipped "
+    "policies/checkpoints/student.onnx"
+    + ("" if _shipped_student().exists() else " (none shipped yet: extremcontrol train student)"),
+    builder="policies.training.student_policy:build_student_policy", base_mode="free",
+    argument="PATH", argument_required=False))

@@ -1,0 +1,199 @@
+"""What a training run does: `TrainCfg` (the full run) and `quick_cfg` (the CI variant).
+
+The command line (`extremcontrol train student`, server/cli/train_command.py) generates its
+options from these fields, so each setting is declared once, here, with its help text.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+
+from server.operators.synthetic_operator import MOTIONS
+
+__all__ = ["QuickTrainCfg", "RandomisationCfg", "TrainCfg", "quick_cfg"]
+
+#: The synthetic operator's motions; the full run trains on all of them.
+ALL_SYNTHETIC: tuple[str, ...] = tuple(MOTIONS)
+
+
+@dataclass(kw_only=True)
+class RandomisationCfg:
+    """Light domain randomisation, drawn afresh for every episode.
+
+    Attributes:
+        mass_scale: Each body's mass and inertia is scaled by a factor in [1 - m, 1 + m] (a
+            private copy of the model: the shared one is never written).
+        friction_scale: All geoms' sliding friction scaled by one factor in [1 - f, 1 + f].
+        joint_pos_noise_rad: Gaussian noise on the measured joint angles [rad] (std); the
+            expert and the student both see the noisy state.
+        joint_vel_noise_radps: Gaussian noise on the measured joint velocities [rad/s] (std).
+        gyro_noise_radps: Gaussian noise on the measured pelvis angular velocity [rad/s] (std).
+        rotation_noise: Angle of a random rotation of the measured pelvis orientation, per
+            axis [rad] (std).
+        disturbance_rad: Standard deviation of correlated offsets on the applied joint
+            targets [rad] (not on the labels): the robot strays and the expert's labels show
+            the way back (DART).
+        disturbance_tau_s: Their correlation time [s].
+        stream_delay_max_s: Each operator message arrives late by up to this (uniform, in
+            order) [s]: the frame the loop sees at a tick is older by a varying amount.
+        body_height_m: Range of the synthetic operator's stature [m].
+    """
+
+    mass_scale: float = 0.05
+    friction_scale: float = 0.2
+    joint_pos_noise_rad: float = 0.01
+    joint_vel_noise_radps: float = 0.15
+    gyro_noise_radps: float = 0.05
+    rotation_noise: float = 0.01
+    disturbance_rad: float = 0.05
+    disturbance_tau_s: float = 0.2
+    stream_delay_max_s: float = 0.03
+    body_height_m: tuple[float, float] = (1.55, 1.90)
+
+    def __post_init__(self) -> None:
+        for name in ("mass_scale", "friction_scale"):
+            if not 0.0 <= getattr(self, name) < 1.0:
+                raise ValueError(f"{name} must be within [0, 1), got {getattr(self, name)}")
+        if self.stream_delay_max_s < 0.0 or self.stream_delay_max_s > 0.2:
+            raise ValueError(f"stream_delay_max_s must be within [0, 0.2] s, got "
+                             f"{self.stream_delay_max_s}")
+        low, high = self.body_height_m
+        if not 1.0 <= low <= high <= 2.3:
+            raise ValueError(f"body_height_m must be an interval within [1.0, 2.3] m, got "
+                             f"{self.body_height_m}")
+
+
+@dataclass(kw_only=True)
+class TrainCfg:
+    """Teacher -> student distillation of the `loco-ik` expert into one MLP (DAgger).
+
+    Attributes:
+        quick: The CI variant (`QuickTrainCfg`): its defaults instead, under 3 minutes (a few
+            short episodes, one 10 s stays-up check).
+        horizon_s: How far ahead of the student's targets the expert's are [s] (0: no
+            future; the paper's robot leads its operator by about the control delay).
+        expert_feedback: Keep the expert's pull towards the target pelvis position and heading
+            (and its integral). It reads the robot's world pose, which the student does not
+            observe, so its labels then depend on something the student cannot see; off, the
+            expert follows the operator's velocity alone (the student cannot correct a global
+            drift either way).
+        iterations: DAgger iterations (iteration 0: the expert acts; then the student).
+        beta_decay: Probability that the expert acts in a tick of iteration i is
+            beta_decay ** i (1 in iteration 0).
+        motions: Synthetic operator motions to train on (each iteration plays each once,
+            with randomised speed, rate, frequency, stature and heading).
+        clips: Real motion clips (OMOMO, data/clips/) to train on; None: every clip found
+            there that is not held out.
+        held_out_clips: Clips never trained on, kept for evaluation (recorded in the
+            checkpoint).
+        clip_dir: Where the clips are (docs/scripts/clip_through_bridge.py fetches them).
+        episode_s: Simulated length of a synthetic episode [s] (a clip plays its own length);
+            the loop calibrates after 1 s and engages over 2 s, so the operator is followed
+            from 3 s on.
+        epochs: Passes over the aggregated data set after each iteration.
+        batch_size: Samples per gradient step.
+        learning_rate: Adam's step size.
+        hidden: Hidden layer widths of the MLP.
+        eta: Velocity feedforward ratio the student is trained (and deployed) with.
+        omega_n: Natural frequency of the server's arm gains [rad/s].
+        timestep: Physics step [s] (the locomotion net was trained on 5 ms).
+        fall_height_m: An episode ends when the pelvis goes below this [m].
+        eval_motions: Synthetic motions of the final stays-up check (the trained ONNX, by
+            name, in the real loop).
+        eval_s: Simulated length of each stays-up check [s].
+        eval_height_m: The pelvis must stay above this in the check [m].
+        minutes: Wall-clock budget: no iteration starts that would end past it [min].
+        seed: Seed of every random draw (motions, randomisation, mixing, the network).
+        out: The ONNX file to write; its training log (.train.json) and curve (.train.png)
+            go beside it.
+        init: A student ONNX to start from (its weights and normalisation; `hidden` is then
+            its own); "shipped": policies/checkpoints/student.onnx if it exists, else from
+            scratch; None: from scratch.
+        randomisation: Domain randomisation.
+    """
+
+    quick: bool = False
+    horizon_s: float = 0.05
+    expert_feedback: bool = False
+    iterations: int = 16
+    beta_decay: float = 0.8
+    motions: tuple[str, ...] = ALL_SYNTHETIC
+    clips: tuple[str, ...] | None = None
+    held_out_clips: tuple[str, ...] = ("sub10_largebox_049",)
+    clip_dir: str = "data/clips"
+    episode_s: float = 20.0
+    epochs: int = 4
+    batch_size: int = 512
+    learning_rate: float = 1e-3
+    hidden: tuple[int, ...] = (512, 256, 128)
+    eta: float = 0.9
+    omega_n: float = 10.0
+    timestep: float = 0.005
+    fall_height_m: float = 0.5
+    eval_motions: tuple[str, ...] = ("reciprocate", "reach", "walk", "turn")
+    eval_s: float = 20.0
+    eval_height_m: float = 0.6
+    minutes: float = 85.0
+    seed: int = 0
+    out: str = "runs/student/student.onnx"
+    init: str | None = None
+    randomisation: RandomisationCfg = field(default_factory=RandomisationCfg)
+
+    def __post_init__(self) -> None:
+        if not 0.0 <= self.horizon_s <= 0.5:
+            raise ValueError(f"horizon_s must be within [0, 0.5] s, got {self.horizon_s}")
+        if self.iterations < 1:
+            raise ValueError(f"iterations must be at least 1, got {self.iterations}")
+        if not 0.0 <= self.beta_decay <= 1.0:
+            raise ValueError(f"beta_decay must be within [0, 1], got {self.beta_decay}")
+        if not self.episode_s > 0.0:
+            raise ValueError(f"episode_s must be positive, got {self.episode_s}")
+        if self.epochs < 1 or self.batch_size < 1 or not self.learning_rate > 0:
+            raise ValueError("epochs and batch_size must be at least 1, learning_rate positive")
+        if not self.hidden or min(self.hidden) < 1:
+            raise ValueError(f"hidden must list positive widths, got {self.hidden}")
+        if not self.minutes > 0:
+            raise ValueError(f"minutes must be positive, got {self.minutes}")
+        if not self.out.endswith(".onnx"):
+            raise ValueError(f"out must be an .onnx file, got {self.out!r}")
+        unknown = sorted(set(self.motions) - set(ALL_SYNTHETIC)) + sorted(
+            set(self.eval_motions) - set(ALL_SYNTHETIC))
+        if unknown:
+            raise ValueError(f"unknown motions {unknown}; choose from {', '.join(ALL_SYNTHETIC)}")
+        held = set(self.held_out_clips) & set(self.clips or ())
+        if held:
+            raise ValueError(f"clips {sorted(held)} are held out for evaluation and cannot be "
+                             "trained on")
+
+
+@dataclass(kw_only=True)
+class QuickTrainCfg(TrainCfg):
+    """The CI variant of `TrainCfg` (same fields): under 3 minutes on two slow cores, synthetic
+    motions only, 4 iterations of two 9 s episodes, one 10 s stays-up check, starting from the
+    shipped student where there is one (from scratch, 3 minutes of data do not make a student
+    that stands: docs/training.md)."""
+
+    quick: bool = True
+    iterations: int = 4
+    motions: tuple[str, ...] = ("reciprocate", "walk")
+    clips: tuple[str, ...] | None = ()
+    episode_s: float = 9.0
+    epochs: int = 30
+    batch_size: int = 256
+    hidden: tuple[int, ...] = (256, 128)
+    eval_motions: tuple[str, ...] = ("reciprocate",)
+    eval_s: float = 10.0
+    minutes: float = 3.0
+    out: str = "runs/student-quick/student.onnx"
+    init: str | None = "shipped"
+
+
+def quick_cfg(**changes) -> TrainCfg:
+    """The CI variant (`QuickTrainCfg`); `changes` override its fields."""
+    return QuickTrainCfg(**changes)
+
+
+def replace(cfg: TrainCfg, **changes) -> TrainCfg:
+    """`cfg` with `changes` (validated again)."""
+    return dataclasses.replace(cfg, **changes)

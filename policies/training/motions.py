@@ -1,0 +1,120 @@
+"""The motions a student trains on: the synthetic operator's, varied, and real OMOMO clips.
+
+A `MotionSource` names one motion and builds an operator for an episode: an object with
+`tracker_poses(t) -> (positions (k, 3), quats (k, 4))` in the world frame (the first six bodies
+are the tracked links), as `server.operators.streams.SyntheticStream` renders. Synthetic motions
+are drawn with a random speed, turn rate, frequency, amplitude, stature and heading; a clip
+plays as `server.bench.floor_bench.ClipOperator` converts it (six SMPL-H bodies, a calibration
+pose first).
+
+`split_clips` finds the clips and keeps whole ones out of training: what it returns is what
+the checkpoint's metadata records.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from server.operators.synthetic_operator import MOTIONS, HumanBody, MotionCfg, SyntheticOperator
+
+__all__ = ["ClipSplit", "MotionSource", "split_clips", "synthetic_operator"]
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+@dataclass(frozen=True)
+class MotionSource:
+    """One motion of the data set.
+
+    Attributes:
+        name: A synthetic motion (`MOTIONS`) or a clip's name.
+        kind: "synthetic" or "clip".
+        path: The clip's file (clips only).
+    """
+
+    name: str
+    kind: str
+    path: Path | None = None
+
+    def operator(self, rng: np.random.Generator | None, body_height_m=(1.55, 1.90)):
+        """An operator for one episode; `rng` None plays the motion's defaults (evaluation)."""
+        if self.kind == "clip":
+            from server.bench.floor_bench import ClipOperator
+
+            assert self.path is not None
+            return ClipOperator(self.path)
+        return synthetic_operator(self.name, rng, body_height_m)
+
+    def duration_s(self, operator, episode_s: float) -> float:
+        """How long an episode of it lasts [s]: `episode_s`, a clip its own length."""
+        return float(operator.duration_s) if self.kind == "clip" else episode_s
+
+
+def synthetic_operator(motion: str, rng: np.random.Generator | None,
+                       body_height_m: tuple[float, float] = (1.55, 1.90)) -> SyntheticOperator:
+    """The synthetic operator doing `motion`, its parameters drawn from `rng` (None: defaults).
+
+    Ranges: walking speed -0.3..0.8 m/s (a quarter of the walks go backwards), turn rate
+    0.2..0.8 rad/s either way, frequency 0.3..0.9 Hz, hand amplitude 0.05..0.2 m, stature in
+    `body_height_m`, any heading.
+    """
+    if motion not in MOTIONS:
+        raise ValueError(f"unknown motion {motion!r}; choose from {', '.join(MOTIONS)}")
+    if rng is None:
+        return SyntheticOperator(HumanBody(), MotionCfg(motion=motion))  # type: ignore[arg-type]
+    speed = float(rng.uniform(0.15, 0.8))
+    if rng.random() < 0.25:
+        speed = -float(rng.uniform(0.1, 0.3))
+    cfg = MotionCfg(motion=motion,  # type: ignore[arg-type]
+                    frequency_hz=float(rng.uniform(0.3, 0.9)),
+                    amplitude_m=float(rng.uniform(0.05, 0.2)), speed_mps=speed,
+                    yaw_rate=float(rng.choice([-1.0, 1.0]) * rng.uniform(0.2, 0.8)),
+                    start_yaw=float(rng.uniform(-math.pi, math.pi)))
+    return SyntheticOperator(HumanBody(height_m=float(rng.uniform(*body_height_m))), cfg)
+
+
+@dataclass(frozen=True)
+class ClipSplit:
+    """Attributes:
+    train: Clips trained on.
+    held_out: Clips found and kept for evaluation only.
+    missing: Clips asked for (to train on or to hold out) that are not in the clip folder.
+    """
+
+    train: tuple[MotionSource, ...]
+    held_out: tuple[MotionSource, ...]
+    missing: tuple[str, ...]
+
+    def describe(self) -> dict:
+        return {"train": [c.name for c in self.train],
+                "held_out": [c.name for c in self.held_out], "missing": list(self.missing)}
+
+
+def split_clips(clip_dir: str | Path, clips: tuple[str, ...] | None,
+                held_out: tuple[str, ...]) -> ClipSplit:
+    """The clips of `clip_dir` (OMOMO .pt tensors), split into trained and held out.
+
+    Args:
+        clip_dir: The folder (relative paths are from the repository root).
+        clips: Clips to train on; None: every clip found that is not held out.
+        held_out: Clips never trained on.
+
+    Raises:
+        ValueError: A clip both trained on and held out.
+    """
+    folder = Path(clip_dir)
+    folder = folder if folder.is_absolute() else ROOT / folder
+    found = {p.stem: p for p in sorted(folder.glob("*.pt"))} if folder.is_dir() else {}
+    both = sorted(set(clips or ()) & set(held_out))
+    if both:
+        raise ValueError(f"clips {both} cannot be both trained on and held out")
+    wanted = [c for c in found if c not in held_out] if clips is None else list(clips)
+    missing = tuple(c for c in (*wanted, *held_out) if c not in found)
+    return ClipSplit(
+        train=tuple(MotionSource(c, "clip", found[c]) for c in wanted if c in found),
+        held_out=tuple(MotionSource(c, "clip", found[c]) for c in held_out if c in found),
+        missing=missing)

@@ -1,0 +1,270 @@
+"""The student training pipeline (policies/training/): the pieces that can fail on their own.
+
+Every run here is the server's real loop (lock-step, free base, `loco-ik` as the expert) on the
+real G1 model; the expected values come from elsewhere than the code under test: the loop's
+own targets some ticks later (the expert's future), a second `loco-ik` replaying the expert's
+inputs (the labels), torch running the module itself (the exported ONNX), the layout's own size
+and the deployed `CheckpointPolicy` building the same observation.
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+torch = pytest.importorskip("torch")
+
+from policies.checkpoint import CheckpointPolicy, load_checkpoint  # noqa: E402
+from policies.errors import PolicyError  # noqa: E402
+from policies.loco_ik import LocoIKPolicy  # noqa: E402
+from policies.observation import student_layout  # noqa: E402
+from policies.policy_registry import make_policy, policy_base_mode, policy_usages  # noqa: E402
+from policies.training import student_policy  # noqa: E402
+from policies.training.config import QuickTrainCfg, RandomisationCfg, quick_cfg  # noqa: E402
+from policies.training.delayed_stream import DelayedStream  # noqa: E402
+from policies.training.export import export_student, student_metadata  # noqa: E402
+from policies.training.motions import MotionSource, split_clips  # noqa: E402
+from policies.training.randomisation import PrivateModel  # noqa: E402
+from policies.training.rollout import Episodes, expert_setup, training_setup  # noqa: E402
+from policies.training.student_net import StudentMLP  # noqa: E402
+from policies.training.student_policy import StudentPolicy  # noqa: E402
+from server.cli.generate import UsageError  # noqa: E402
+from server.cli.train_command import train_config  # noqa: E402
+from sim import G1ModelCfg, G1Sim, g1  # noqa: E402
+from sim.model import shared_g1_model  # noqa: E402
+
+pytestmark = pytest.mark.filterwarnings("ignore::DeprecationWarning")
+
+NO_RANDOMISATION = RandomisationCfg(mass_scale=0.0, friction_scale=0.0, joint_pos_noise_rad=0.0,
+                                    joint_vel_noise_radps=0.0, gyro_noise_radps=0.0,
+                                    rotation_noise=0.0, disturbance_rad=0.0,
+                                    stream_delay_max_s=0.0)
+
+
+@pytest.fixture(scope="module")
+def setup():
+    return training_setup(quick_cfg())
+
+
+@pytest.fixture(scope="module")
+def student_file(setup, tmp_path_factory):
+    """A small student (random weights, normalised on made-up data) and its torch module."""
+    torch.manual_seed(0)
+    net = StudentMLP(197, 29, (32, 16))
+    net.set_normalisation(np.random.default_rng(0).normal(0.0, 0.5, (64, 197)))
+    with torch.no_grad():
+        net.net[-1].weight.mul_(0.01)  # small actions: the robot stays near the default pose
+    meta = student_metadata(setup.joint_names, setup.default_pose, setup.action_scale,
+                            setup.kp, setup.kd, setup.policy_rate_hz)
+    training = {"horizon_s": 0.05, "feedforward_joints": list(setup.feedforward_joints),
+                "gravity_compensation_joints": list(setup.gravity_joints),
+                "held_out": {"clips": ["sub10_largebox_049"]}, "hidden": [32, 16]}
+    path = export_student(net, tmp_path_factory.mktemp("student") / "student.onnx", meta,
+                          training)
+    return path, net
+
+
+def test_the_student_observation_is_the_deployable_197_float_layout(setup, student_file):
+    layout = student_layout()
+    assert layout.size == 197 and layout.deployable and layout.horizon == 1
+    path, net = student_file
+    assert net.net[0].in_features == layout.size and net.net[-1].out_features == 29
+    # The student's observation during training is the deployed checkpoint runtime's.
+    policy = StudentPolicy(path, setup.joint_names)
+    deployed = CheckpointPolicy(path, setup.joint_names)
+    sim = G1Sim(G1ModelCfg(base_mode="free", timestep=0.005))
+    from policies.base import PolicyInput, RobotState
+
+    state = RobotState.from_sim(sim)
+    positions, quats = sim.link_poses()
+    for p in (policy, deployed):
+        p.reset(state, setup.default_pose)
+    for shift in (0.0, 0.01):  # the second tick sees the targets move
+        inputs = PolicyInput(state=state, target_positions=positions + shift,
+                             target_quats=quats, policy_period_s=0.02)
+        mine, theirs = policy.observe(inputs), deployed.observe(inputs)
+        assert mine.shape == (197,) and mine.dtype == np.float32
+        np.testing.assert_array_equal(mine, theirs)
+        np.testing.assert_array_equal(mine[layout.slices()["joint_pos"]],
+                                      state.q.astype(np.float32))
+
+
+def test_the_exported_onnx_loads_and_acts_as_the_torch_module(setup, student_file):
+    path, net = student_file
+    loaded = load_checkpoint(path, setup.joint_names)
+    meta = loaded.metadata
+    assert meta.base_mode == "free" and meta.velocity_feedforward
+    assert meta.observation["name"] == "extremcontrol-student" and loaded.layout.size == 197
+    obs = np.random.default_rng(3).normal(0.0, 1.0, 197).astype(np.float32)
+    expected = net(torch.from_numpy(obs[None])).detach().numpy()[0]
+    np.testing.assert_allclose(loaded.run(obs), expected, rtol=1e-5, atol=1e-6)
+    # The training metadata travels in the same file.
+    training = student_policy.read_training_metadata(path)
+    assert training["horizon_s"] == 0.05
+    assert training["held_out"]["clips"] == ["sub10_largebox_049"]
+    # A run can start from the file again (`--init`): the same module comes back.
+    again = StudentMLP.from_onnx(path)
+    np.testing.assert_allclose(again.act(obs), expected, rtol=1e-6, atol=1e-7)
+
+
+def test_student_by_name_runs_with_the_masks_it_was_trained_with(setup, student_file,
+                                                                 monkeypatch, tmp_path):
+    path, net = student_file
+    sim = G1Sim(G1ModelCfg(base_mode="free", timestep=0.005))
+    assert "student[:PATH]" in policy_usages() and policy_base_mode("student") == "free"
+    policy = make_policy(f"student:{path}", sim)
+    arms = np.array([g1.joint_group(n) == "arms" for n in sim.joint_names])
+    assert policy.name == "student" and policy.base_mode == "free"
+    # The soft engage it was trained under (loco-ik's loop) hands orientations over at once.
+    assert policy.engage_orientations is LocoIKPolicy.engage_orientations is False
+    np.testing.assert_array_equal(policy.feedforward_mask, arms)  # eta only where trained
+    np.testing.assert_allclose(policy.gains[0], setup.kp)
+    obs = np.zeros(197, np.float32)
+    out = policy.act(obs)
+    np.testing.assert_array_equal(out.gravity_compensation, arms)
+    expected = setup.default_pose + setup.action_scale * net.act(obs)
+    np.testing.assert_allclose(out.joint_targets, expected, atol=1e-5)
+    # The shipped student: used when present, a one-line refusal naming the command if not.
+    monkeypatch.setattr(student_policy, "SHIPPED_STUDENT", tmp_path / "none.onnx")
+    with pytest.raises(PolicyError, match="extremcontrol train student"):
+        make_policy("student", sim)
+    monkeypatch.setattr(student_policy, "SHIPPED_STUDENT", path)
+    assert make_policy("student", sim).checkpoint.path == path
+
+
+def _episode(setup, student, motion, seconds, beta, horizon_s, records=None):
+    cfg = quick_cfg(horizon_s=horizon_s, episode_s=seconds, randomisation=NO_RANDOMISATION)
+    return Episodes(cfg, setup).run(MotionSource(motion, "synthetic"), student, beta,
+                                    np.random.default_rng(0), randomise=False,
+                                    keep_inputs=True, listener=records)
+
+
+def test_the_expert_sees_the_operator_h_ahead(setup, student_file):
+    # h = 0.1 s is 5 policy ticks (and 12 messages at 120 Hz): after the soft engage (calibrated
+    # at 1 s, engaged over 2 s) the expert's targets at tick k are the loop's own at tick k + 5.
+    path, _ = student_file
+    records: list = []
+    result, dagger, _ = _episode(setup, StudentPolicy(path, setup.joint_names), "walk", 5.0,
+                                 1.0, 0.1, records.append)
+    assert not result.fell
+    ahead = 5
+    ticks = [k for k, r in enumerate(records) if r.time_s > 3.3 and k + ahead < len(records)]
+    assert len(ticks) > 50
+    for k in ticks:
+        expert = dagger.expert_inputs[k]
+        np.testing.assert_allclose(expert.target_positions, records[k + ahead].target_positions,
+                                   atol=2e-5)
+        np.testing.assert_allclose(np.abs(np.sum(expert.target_quats
+                                                 * records[k + ahead].target_quats, -1)),
+                                   1.0, atol=1e-6)
+    # ... which is not the present: the walking pelvis moved ~3 cm in those 0.1 s.
+    moved = [np.linalg.norm(dagger.expert_inputs[k].target_positions[0]
+                            - records[k].target_positions[0]) for k in ticks]
+    assert np.mean(moved) > 0.015
+
+
+def test_dagger_labels_are_the_experts_actions_on_the_students_states(setup, student_file):
+    path, net = student_file
+    records: list = []
+    result, dagger, _ = _episode(setup, StudentPolicy(path, setup.joint_names), "reciprocate",
+                                 1.2, 0.0, 0.0, records.append)
+    assert all(dagger.student_acted)
+    # The robot followed the student: the applied targets are the student's actions.
+    student_targets = setup.default_pose + setup.action_scale * np.array(
+        [net.act(o) for o in result.observations])
+    np.testing.assert_allclose(np.array([r.action for r in records]), student_targets,
+                               atol=1e-4)
+    # A second loco-ik fed the same inputs gives the labels: the expert's answer on those
+    # states, which are not the student's.
+    shadow = LocoIKPolicy(setup.joint_names)
+    expert_setup(shadow, quick_cfg())  # configured as the episode's expert
+    shadow.reset(dagger.expert_inputs[0].state, setup.default_pose)
+    for k, inputs in enumerate(dagger.expert_inputs):
+        np.testing.assert_array_equal(inputs.state.q, records[k].q)  # the visited state
+        targets = shadow.act(shadow.observe(inputs)).joint_targets
+        np.testing.assert_allclose(result.labels[k], (targets - setup.default_pose)
+                                   / setup.action_scale, atol=1e-4)
+    assert np.abs(result.labels - np.array([net.act(o) for o in result.observations])).max() > 0.5
+
+
+def test_randomised_physics_lives_in_a_private_copy_of_the_model():
+    shared = shared_g1_model(G1ModelCfg(base_mode="free", timestep=0.005))
+    mass = shared.body_mass.copy()
+    private = PrivateModel(shared)
+    drawn = private.draw(RandomisationCfg(mass_scale=0.1, friction_scale=0.3),
+                         np.random.default_rng(1))
+    np.testing.assert_array_equal(shared.body_mass, mass)  # the shared model is untouched
+    assert not np.allclose(private.model.body_mass[1:], mass[1:])
+    assert drawn["mass_kg"] == pytest.approx(private.model.body_mass.sum())
+    sim = G1Sim(G1ModelCfg(base_mode="free", timestep=0.005))
+    private.install(sim)
+    assert sim.model is private.model
+    sim.step(np.zeros(29))
+    assert np.isfinite(sim.q).all()
+    with pytest.raises(ValueError):
+        private.install(sim)  # not a simulation of the shared model any more
+
+
+def test_a_delayed_stream_delivers_in_order_late_by_at_most_its_delay():
+    class Clock:
+        source = "synthetic"
+
+        def payloads_until(self, t_s):
+            n0 = getattr(self, "n", 0)
+            self.n = int(t_s * 100) + 1
+            return [(round(k * 1e7), b"%d" % k) for k in range(n0, self.n)]
+
+    stream = DelayedStream(Clock(), 0.03, np.random.default_rng(0))
+    arrived = []
+    for tick in range(1, 101):
+        arrived += stream.payloads_until(tick * 0.02)
+    arrival = np.array([a for a, _ in arrived])
+    capture = np.array([int(p) * 1e7 for _, p in arrived])
+    assert [int(p) for _, p in arrived] == list(range(len(arrived)))  # none lost, in order
+    assert np.all(np.diff(arrival) >= 0) and np.all(arrival >= capture)
+    assert np.all(arrival - capture <= 0.03e9 + 1e7) and np.mean(arrival - capture) > 5e6
+
+
+def test_clips_are_split_whole_and_a_held_out_clip_is_never_trained_on(tmp_path):
+    for name in ("a", "b", "c"):
+        (tmp_path / f"{name}.pt").write_bytes(b"")
+    split = split_clips(tmp_path, None, ("b", "z"))
+    assert [c.name for c in split.train] == ["a", "c"]
+    assert [c.name for c in split.held_out] == ["b"] and split.missing == ("z",)
+    with pytest.raises(ValueError):
+        split_clips(tmp_path, ("a", "b"), ("b",))
+    with pytest.raises(ValueError):
+        quick_cfg(clips=("b",), held_out_clips=("b",))
+
+
+def test_the_command_line_takes_the_quick_variant_and_refuses_unknown_targets():
+    cfg = train_config(["student", "--quick", "--horizon-s", "0", "--iterations", "2"])
+    assert isinstance(cfg, QuickTrainCfg) and cfg.quick
+    assert cfg.horizon_s == 0.0 and cfg.iterations == 2 and cfg.minutes == 3.0
+    full = train_config(["student", "--dr.mass-scale", "0.1"])
+    assert not full.quick and full.randomisation.mass_scale == 0.1 and full.iterations == 16
+    with pytest.raises(UsageError):
+        train_config(["teacher"])
+    with pytest.raises(UsageError):
+        train_config([])
+
+
+@pytest.mark.slow
+def test_a_tiny_run_writes_the_student_its_log_and_curve_and_the_loss_falls(tmp_path):
+    from policies.training.train import train_student
+
+    cfg = quick_cfg(iterations=2, motions=("reciprocate",), episode_s=4.0, epochs=40,
+                    batch_size=64, eval_s=1.0, hidden=(32,), init=None,
+                    out=str(tmp_path / "s.onnx"))
+    log = train_student(cfg, progress=False)
+    assert log["checks"]["loss_fell"]
+    assert (tmp_path / "s.onnx").stat().st_size == log["size_bytes"] > 0
+    assert json.loads((tmp_path / "s.train.json").read_text())["training"]["iterations"] == 2
+    assert (tmp_path / "s.train.png").read_bytes()[:4] == b"\x89PNG"
+    training = student_policy.read_training_metadata(tmp_path / "s.onnx")
+    assert training["data"]["synthetic_motions"] == ["reciprocate"]
+    assert training["samples"] == sum(it["samples_new"] for it in log["iterations"])
+    assert [it["beta"] for it in log["iterations"]] == [1.0, cfg.beta_decay]
+    assert log["stays_up"][0]["motion"] == "reciprocate"
