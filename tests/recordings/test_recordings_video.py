@@ -43,8 +43,9 @@ def test_video_export(tmp_path, meta, g1_joint_names):
                                                 link_quats=quats))
             rec.stop()
     out = tmp_path / "lerobot"
-    export_lerobot(ExportCfg(out=out, root=root, video=True, video_size=(64, 48)),
-                   progress=False)
+    # The head camera's video is tested in test_recordings_scenes.py; here only the render.
+    export_lerobot(ExportCfg(out=out, root=root, video=True, video_size=(64, 48),
+                             head_video=False), progress=False)
     info = json.loads((out / "meta/info.json").read_text())
     feature = info["features"]["observation.images.render"]
     assert feature["dtype"] == "video" and feature["shape"] == [48, 64, 3]

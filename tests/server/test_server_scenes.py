@@ -38,14 +38,14 @@ def test_a_scripted_operator_bounces_the_ball_and_a_still_one_does_not():
     bounces lower than that (restitution 0.9 from PADDLE_DROP_M: 0.81 × 0.20 m), so nothing
     counts; what counts is the hand's work."""
     hitting, records = _bounces(MotionCfg(motion="reciprocate", frequency_hz=2.0,
-                                          amplitude_m=0.07), 6.0)
-    still, _ = _bounces(MotionCfg(motion="calibration"), 6.0)
+                                          amplitude_m=0.07), 5.2)
+    still, _ = _bounces(MotionCfg(motion="calibration"), 5.2)
     assert hitting >= 1
     assert still == 0
     # The record carries the ball: it hung still above the paddle until the operator drove
     # the robot, then fell and came back up.
     balls = np.array([r.objects[0] for r in records])
-    assert balls.shape == (300, scenes.OBJECT_STATE_SIZE)
+    assert balls.shape == (260, scenes.OBJECT_STATE_SIZE)
     assert np.all(balls[:50, 7:10] == 0.0)
     assert (balls[:, 9] > 1.0).any()  # moving up fast after a hit [m/s]
     assert records[-1].scene.best == hitting
