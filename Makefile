@@ -14,7 +14,7 @@ export MUJOCO_GL ?= egl
 
 RUN_ARGS ?=
 
-.PHONY: run test install install-test lint bench clean lerobot-check train-check
+.PHONY: run test test-slow install install-test lint bench clean lerobot-check train-check
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -42,8 +42,13 @@ run: install
 	@echo "Starting the ExtremControl server: open http://127.0.0.1:8080 (the console; Ctrl-C stops)"
 	$(BIN)/extremcontrol serve $(RUN_ARGS)
 
+# `make test` is the quick suite (under 15 minutes on a 2-core 2 GHz VM); the tests marked slow
+# (headless runs, walks, the browser, video) run in `make test-slow`; CI (.ci/run) runs both.
 test: install-test
-	$(BIN)/python -m pytest $(PYTEST_ARGS)
+	$(BIN)/python -m pytest -m "not slow" $(PYTEST_ARGS)
+
+test-slow: install-test
+	$(BIN)/python -m pytest -m slow $(PYTEST_ARGS)
 
 # ruff over everything, then mypy over the packages in pyproject's [tool.mypy] `files`.
 lint: install-test
