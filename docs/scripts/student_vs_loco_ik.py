@@ -1,0 +1,88 @@
+"""The shipped student against `loco-ik` on the same motions, in the same loop (issue 17, item 3).
+
+Each synthetic motion with its default parameters, streamed at 120 Hz into the server's loop in
+lock-step exactly as training evaluates (`policies.training.rollout.make_loop`: dt_sim 5 ms,
+50 Hz, η 0.9, ω_n 10, free base), once with `student[:PATH]` and once with `loco-ik`. Per run:
+whether the pelvis stayed above 0.6 m, its lowest height, pelvis E_pos, hands E_l_pos and
+E_l_rot (means over the teleoperated ticks), and the policy stage's p50 / p99 [ms].
+
+    python docs/scripts/student_vs_loco_ik.py [--student FILE] [--seconds 30] [--json OUT]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+
+import numpy as np
+
+from controller import tracking_errors
+from policies.training.config import TrainCfg
+from policies.training.rollout import STREAM_HZ, make_loop
+from server.operators.streams import SyntheticStream
+from server.operators.synthetic_operator import MOTIONS, MotionCfg, SyntheticOperator
+
+
+def run(policy: str, motion: str, seconds: float, cfg: TrainCfg) -> dict:
+    operator = SyntheticOperator(motion=MotionCfg(motion=motion))
+    loop = make_loop(cfg, SyntheticStream(operator, source="synthetic", rate_hz=STREAM_HZ),
+                     policy=policy)
+    records: list = []
+    loop.listeners.append(records.append)
+    start = time.perf_counter()
+    for _ in range(round(seconds / loop.cfg.policy_period_s)):
+        loop.tick()
+        if loop.pelvis_height_min_m < 0.3:
+            break
+    wall = time.perf_counter() - start
+    tracked = [r for r in records if r.target_positions is not None]
+    out = {"policy": policy.split(":")[0], "motion": motion,
+           "simulated_s": round(loop.ticks * loop.cfg.policy_period_s, 2),
+           "pelvis_min_m": round(float(loop.pelvis_height_min_m), 3),
+           "stayed_up": bool(loop.pelvis_height_min_m > 0.6 and loop.policy_errors == 0),
+           "wall_s": round(wall, 1)}
+    if tracked:
+        p, q, tp, tq = (np.array([getattr(r, k) for r in tracked]) for k in (
+            "link_positions", "link_quats", "target_positions", "target_quats"))
+        hands = ["left_hand", "right_hand"]
+        out["pelvis_E_pos_m"] = round(float(tracking_errors(p, q, tp, tq,
+                                                            links=["pelvis"]).E_pos), 4)
+        errors = tracking_errors(p, q, tp, tq, links=hands)
+        out["hands_E_l_pos_m"] = round(float(errors.E_l_pos), 4)
+        out["hands_E_l_rot_rad"] = round(float(errors.E_l_rot), 4)
+    stage = np.array([r.stage_ms.get("policy", np.nan) for r in records], float)
+    stage = stage[np.isfinite(stage)]
+    if stage.size:
+        out["policy_ms_p50"] = round(float(np.median(stage)), 3)
+        out["policy_ms_p99"] = round(float(np.percentile(stage, 99)), 3)
+    return out
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--student", default=None, help="a student ONNX (default: the shipped)")
+    parser.add_argument("--seconds", type=float, default=30.0)
+    parser.add_argument("--motions", nargs="+", default=list(MOTIONS), choices=list(MOTIONS))
+    parser.add_argument("--json", default="-")
+    args = parser.parse_args()
+    cfg = TrainCfg()
+    student = "student" if args.student is None else f"student:{args.student}"
+    rows = []
+    for motion in args.motions:
+        for policy in (student, "loco-ik"):
+            rows.append(run(policy, motion, args.seconds, cfg))
+            print(json.dumps(rows[-1]), file=sys.stderr, flush=True)
+    text = json.dumps({"script": "docs/scripts/student_vs_loco_ik.py", "seconds": args.seconds,
+                       "timestep": cfg.timestep, "eta": cfg.eta, "rows": rows}, indent=1)
+    if args.json == "-":
+        print(text)
+    else:
+        with open(args.json, "w") as f:
+            f.write(text + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
