@@ -133,8 +133,17 @@ def quat_apply(q, v) -> np.ndarray:
     v = _as_vec(v)
     u = q[..., 1:]
     # v' = v + 2w (u x v) + 2 u x (u x v), two cross products instead of a 3x3 matrix.
-    t = 2.0 * np.cross(u, v)
-    return v + q[..., :1] * t + np.cross(u, t)
+    t = 2.0 * _cross(u, v)
+    return v + q[..., :1] * t + _cross(u, t)
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``np.cross`` over the last axis of (..., 3) arrays, written out: np.cross moves axes
+    on every call, several times the cost of the arithmetic for the few vectors a tick
+    rotates."""
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
 
 
 def _unnormalised_matrix(w, x, y, z) -> np.ndarray:

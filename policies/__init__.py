@@ -28,6 +28,7 @@ from policies.observation import (
     ObsTerm,
     observation_terms,
     student_layout,
+    student_velocity_layout,
     teacher_layout,
 )
 
@@ -65,5 +66,6 @@ __all__ = [
     "measured_force_share",
     "observation_terms",
     "student_layout",
+    "student_velocity_layout",
     "teacher_layout",
 ]

@@ -39,6 +39,7 @@ __all__ = [
     "ObservationLayout",
     "observation_terms",
     "student_layout",
+    "student_velocity_layout",
     "teacher_layout",
 ]
 
@@ -65,7 +66,8 @@ def _terms(horizon: int, n: int) -> dict[str, ObsTerm]:
         ("ref_pelvis_rotation", 6 * h, "ref", True),
         ("ref_link_poses", 9 * len(_LOCAL_LINKS) * h, "ref", True),
         ("ref_foot_contact_probability", 2 * h, "ref", True),
-        ("ref_link_velocities", 6 * NUM_LINKS * h, "ref", False),
+        # A backward difference of the frames t-1 and t when H = 1: a live run has both.
+        ("ref_link_velocities", 6 * NUM_LINKS * h, "ref", h == 1),
         ("ref_joint_config", 2 * n, "ref", False),
         ("diff_link_poses", 9 * len(_LOCAL_LINKS), "diff", True),
         ("last_action", n, "proprio", True),
@@ -148,10 +150,21 @@ class ObservationLayout:
 
 
 def student_layout() -> ObservationLayout:
-    """[o_ref(1), o_diff, o_proprio] of the deployable student / teleop policies."""
-    names = [t.name for t in _terms(1, NUM_JOINTS).values() if t.deployable]
+    """[o_ref(1), o_diff, o_proprio] of the deployable student / teleop policies (197)."""
+    names = [t.name for t in _terms(1, NUM_JOINTS).values()
+             if t.deployable and t.name != "ref_link_velocities"]
     return ObservationLayout(name="extremcontrol-student", version=LAYOUT_VERSION, horizon=1,
                              term_names=tuple(names))
+
+
+def student_velocity_layout() -> ObservationLayout:
+    """`student_layout` plus the targets' link velocities of the last frame (233): what a
+    policy needs to lead a moving target. With one frame the reference says where the hands
+    are, not where they go; the velocities are the backward difference of the frames t-1 and
+    t (a history of two frames, as the paper's student has a history of targets)."""
+    names = [t.name for t in _terms(1, NUM_JOINTS).values() if t.deployable]
+    return ObservationLayout(name="extremcontrol-student-vel", version=LAYOUT_VERSION,
+                             horizon=1, term_names=tuple(names))
 
 
 def teacher_layout(horizon: int = 32) -> ObservationLayout:
@@ -222,7 +235,6 @@ def observation_terms(inputs: ObservationInputs, layout: ObservationLayout) -> d
     prev_p, prev_q = p[0, PELVIS], q[0, PELVIS]
     fut_p, fut_q = p[1:], q[1:]
     heading_prev = _heading(prev_q)
-    heading_now = _heading(fut_q[0, PELVIS])
     terms: dict[str, np.ndarray] = {}
     wanted = set(layout.term_names)
 
@@ -235,12 +247,15 @@ def observation_terms(inputs: ObservationInputs, layout: ObservationLayout) -> d
                                  fut_p, fut_q)
     terms["ref_link_poses"] = _pose9(local_p[:, _LOCAL_LINKS], local_q[:, _LOCAL_LINKS])
     lin = (p[1:] - p[:-1]) / dt  # (H, 6, 3), world
-    ang = quat_to_rotvec(quat_mul(q[1:], quat_conjugate(q[:-1]))) / dt  # world-frame rates
     foot_speed = np.linalg.norm(lin[:, _FEET, :2], axis=-1)
     terms["ref_foot_contact_probability"] = contact_probability(fut_p[:, _FEET, 2], foot_speed)
-    to_heading = quat_conjugate(heading_now)
-    terms["ref_link_velocities"] = np.concatenate(
-        [quat_apply(to_heading, lin), quat_apply(to_heading, ang)], axis=-1)
+    # The privileged terms are built only for a layout that has them: a live student's tick
+    # should not pay for what its network never reads.
+    if "ref_link_velocities" in wanted:
+        ang = quat_to_rotvec(quat_mul(q[1:], quat_conjugate(q[:-1]))) / dt  # world-frame rates
+        to_heading = quat_conjugate(_heading(fut_q[0, PELVIS]))
+        terms["ref_link_velocities"] = np.concatenate(
+            [quat_apply(to_heading, lin), quat_apply(to_heading, ang)], axis=-1)
 
     # o_diff = (U')^-1 T': U' the robot's links in its own pelvis frame, T' the targets in theirs.
     robot_p, robot_q = np.asarray(s.link_positions, float), np.asarray(s.link_quats, float)
@@ -256,11 +271,12 @@ def observation_terms(inputs: ObservationInputs, layout: ObservationLayout) -> d
     terms["pelvis_rotation"] = quat_to_rot6d(quat_mul(quat_conjugate(_heading(pelvis_q)),
                                                       pelvis_q))
     terms["pelvis_angular_velocity"] = np.asarray(s.pelvis_angular_velocity, float)
-    terms["pelvis_linear_velocity"] = quat_apply(quat_conjugate(pelvis_q),
-                                                 np.asarray(s.pelvis_linear_velocity, float))
-
-    g_p, g_q = _in_frame(robot_p, robot_q, p[1], q[1])  # (U)^-1 T in the world, per link
-    terms["residual_link_poses"] = _pose9(g_p, g_q)
+    if "pelvis_linear_velocity" in wanted:
+        terms["pelvis_linear_velocity"] = quat_apply(
+            quat_conjugate(pelvis_q), np.asarray(s.pelvis_linear_velocity, float))
+    if "residual_link_poses" in wanted:
+        g_p, g_q = _in_frame(robot_p, robot_q, p[1], q[1])  # (U)^-1 T in the world, per link
+        terms["residual_link_poses"] = _pose9(g_p, g_q)
     if wanted & {"ref_joint_config", "residual_joint_config"}:
         rq = np.asarray(_require(inputs.retargeted_q, "retargeted_q", "ref_joint_config"), float)
         rqd = np.asarray(_require(inputs.retargeted_qd, "retargeted_qd", "ref_joint_config"),

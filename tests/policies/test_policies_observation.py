@@ -20,6 +20,7 @@ from policies.observation import (
     ObservationLayout,
     observation_terms,
     student_layout,
+    student_velocity_layout,
     teacher_layout,
 )
 
@@ -223,6 +224,24 @@ def test_layout_sizes_and_deployability():
     slices = student.slices()
     assert slices["ref_pelvis_translation"] == slice(0, 3)
     assert slices["pelvis_angular_velocity"].stop == 197
+
+
+def test_the_velocity_student_layout_adds_the_last_frames_link_velocities():
+    layout = student_velocity_layout()
+    # The student's 197 plus 6 links x (linear, angular) velocity: 36.
+    assert layout.size == 197 + 36 and layout.deployable
+    assert set(layout.term_names) - set(student_layout().term_names) == {"ref_link_velocities"}
+    vec = layout.pack(observation_terms(inputs(), layout))
+    vel = vec[layout.slices()["ref_link_velocities"]].reshape(6, 6)
+    # The same finite differences as above (right foot, right hand, pelvis), worked by hand.
+    np.testing.assert_allclose(vel[5, :3], [0, -0.3, 0], atol=1e-6)
+    np.testing.assert_allclose(vel[3, 3:], [0, 0, 5.0], atol=1e-5)
+    np.testing.assert_allclose(vel[0, :3], [5.0, 0, -2.5], atol=1e-5)
+    # Every other term is where the 197-float layout has it, with the same values.
+    old = student_layout()
+    old_vec = old.pack(observation_terms(inputs(), old))
+    for name, where in old.slices().items():
+        np.testing.assert_array_equal(vec[layout.slices()[name]], old_vec[where])
 
 
 def test_pack_puts_terms_in_layout_order(terms):
