@@ -73,9 +73,12 @@ class ClipOperator:
 
     Args:
         path: The clip's .pt file (data/clips/, fetched by docs/scripts/clip_through_bridge.py).
+        ping_pong: After its last frame the clip plays backwards to its first, then forwards
+            again, for as long as it is asked (a long run on a short clip, with no jump);
+            otherwise it holds its last frame.
     """
 
-    def __init__(self, path: Path) -> None:
+    def __init__(self, path: Path, ping_pong: bool = False) -> None:
         import torch
 
         data = torch.load(path, weights_only=True).detach().numpy().astype(float)
@@ -83,6 +86,7 @@ class ClipOperator:
         quats = quat_from_xyzw(data[:, 383:591].reshape(-1, 52, 4))
         self._p, self._q = positions[:, list(_SIX)], quats[:, list(_SIX)]
         self._pose = self._calibration_pose(positions[0])
+        self.ping_pong = ping_pong
         self.duration_s = _HOLD_S + _MOVE_S + (len(positions) - 1) / _FPS
 
     @staticmethod
@@ -106,7 +110,11 @@ class ClipOperator:
             s = float(minimum_jerk((t - _HOLD_S) / _MOVE_S))
             return (1 - s) * self._pose + s * self._p[0], self._q[0]
         last = len(self._p) - 1
-        x = min((t - _HOLD_S - _MOVE_S) * _FPS, float(last))
+        x = (t - _HOLD_S - _MOVE_S) * _FPS
+        if self.ping_pong:
+            x = float(np.fmod(x, 2.0 * last))
+            x = 2.0 * last - x if x > last else x
+        x = min(x, float(last))
         k = min(int(x), last - 1)
         f = x - k
         return (1 - f) * self._p[k] + f * self._p[k + 1], slerp(self._q[k], self._q[k + 1], f)

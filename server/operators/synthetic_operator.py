@@ -20,9 +20,9 @@ import numpy as np
 from controller.quaternion import quat_from_axis_angle, quat_mul
 
 Motion = Literal["calibration", "reciprocate", "reach", "squat", "step", "walk", "turn",
-                 "walk_turn"]
+                 "walk_turn", "pace"]
 MOTIONS: tuple[str, ...] = ("calibration", "reciprocate", "reach", "squat", "step", "walk", "turn",
-                            "walk_turn")
+                            "walk_turn", "pace")
 
 # Bodies the synthetic operator produces; the first six are the project's tracked links.
 BODY_NAMES: tuple[str, ...] = ("pelvis", "torso", "left_hand", "right_hand", "left_foot",
@@ -96,6 +96,11 @@ class MotionCfg:
         yaw_rate: Turning rate in [rad/s].
         start_xy: Where the operator stands in the capture volume, in [m].
         start_yaw: Which way the operator faces, in [rad].
+        pace_speed_mps: `pace`: the peak speed of each straight leg [m/s] (a person walking
+            briskly: 1.4 m/s).
+        pace_length_m: `pace`: the length of each leg [m] (a 4 m capture volume, less a step at
+            each end).
+        pace_turn_s: `pace`: how long each 180° turn at the ends takes [s].
     """
 
     motion: Motion = "reciprocate"
@@ -107,12 +112,19 @@ class MotionCfg:
     yaw_rate: float = 0.3
     start_xy: tuple[float, float] = (0.0, 0.0)
     start_yaw: float = 0.0
+    pace_speed_mps: float = 1.4
+    pace_length_m: float = 3.0
+    pace_turn_s: float = 2.0
 
     def __post_init__(self) -> None:
         if self.motion not in MOTIONS:
             raise ValueError(f"unknown motion {self.motion!r}; choose one of {', '.join(MOTIONS)}")
         if not (0.01 <= self.frequency_hz <= 5.0):
             raise ValueError(f"frequency_hz must be within [0.01, 5] Hz, got {self.frequency_hz}")
+        if not (0.1 <= self.pace_speed_mps <= 3.0 and 0.5 <= self.pace_length_m <= 20.0
+                and 0.3 <= self.pace_turn_s <= 10.0):
+            raise ValueError("pace needs pace_speed_mps in [0.1, 3] m/s, pace_length_m in "
+                             "[0.5, 20] m and pace_turn_s in [0.3, 10] s")
 
 
 def _smoothstep(x: float) -> float:
@@ -153,7 +165,10 @@ class SyntheticOperator:
         rate = m.yaw_rate if m.motion in ("turn", "walk_turn") else 0.0
         s = self._moving_time(t)
         yaw = m.start_yaw + rate * s
-        if abs(rate) < 1e-9:
+        if m.motion == "pace":
+            dx, turned = self._pace(s)
+            dy, yaw = 0.0, m.start_yaw + turned
+        elif abs(rate) < 1e-9:
             dx, dy = speed * s, 0.0
         else:  # an arc of radius speed / rate
             dx = speed / rate * (math.sin(rate * s))
@@ -161,8 +176,36 @@ class SyntheticOperator:
         c, si = math.cos(m.start_yaw), math.sin(m.start_yaw)
         return m.start_xy[0] + c * dx - si * dy, m.start_xy[1] + si * dx + c * dy, yaw
 
+    def _pace(self, s: float) -> tuple[float, float]:
+        """`pace` at moving time s: distance along the start heading [m] and yaw turned [rad].
+
+        Back and forth on a line: a leg of `pace_length_m` whose speed rises and falls as
+        (1 - cos) to `pace_speed_mps` at its middle, a 180° turn in place (smoothstep in
+        `pace_turn_s`), the leg back, a turn; then again.
+        """
+        m = self.motion
+        walk_s = 2.0 * m.pace_length_m / m.pace_speed_mps  # (1 - cos) profile: mean = peak / 2
+        cycle = 2.0 * (walk_s + m.pace_turn_s)
+        laps, tau = divmod(s, cycle)
+        turned = 2.0 * math.pi * laps
+
+        def along(x: float) -> float:
+            return 0.5 * m.pace_speed_mps * (x - walk_s / (2 * math.pi) * math.sin(
+                2 * math.pi * x / walk_s))
+
+        if tau < walk_s:
+            return along(tau), turned
+        tau -= walk_s
+        if tau < m.pace_turn_s:
+            return m.pace_length_m, turned + math.pi * _smoothstep(tau / m.pace_turn_s)
+        tau -= m.pace_turn_s
+        if tau < walk_s:
+            return m.pace_length_m - along(tau), turned + math.pi
+        tau -= walk_s
+        return 0.0, turned + math.pi * (1.0 + _smoothstep(tau / m.pace_turn_s))
+
     def _gait(self) -> bool:
-        return self.motion.motion in ("step", "walk", "turn", "walk_turn")
+        return self.motion.motion in ("step", "walk", "turn", "walk_turn", "pace")
 
     def _foot(self, t: float, side: int) -> tuple[np.ndarray, float]:
         """World position of a foot tracker and its yaw; side +1 left, -1 right."""
