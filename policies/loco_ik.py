@@ -65,9 +65,14 @@ class LocoIKCfg:
     integral_limit: Clip of each integral command (m/s, rad/s).
     dead_band_mps: Below this planar command (and `dead_band_radps`) the robot stands [m/s].
     dead_band_radps: Yaw-rate dead band [rad/s].
-    max_forward_mps: Clip of the forward (and backward) command [m/s].
+    max_forward_mps: Clip of the forward (and backward) command [m/s]. Above the network's
+        own top speed (measured with commands up to 2.5 m/s: ~0.7 m/s for "ppo", ~0.8 m/s for
+        "fastsac") a higher clip still lets the command saturate the net while the robot is
+        behind; 0.8 m/s left it 0.82 m behind a person pacing at 1.4 m/s, 1.2 m/s (with the
+        yaw settings below) 0.62 m (docs/training.md, `pace`).
     max_lateral_mps: Clip of the lateral command [m/s].
-    max_yaw_rate: Clip of the yaw-rate command [rad/s].
+    max_yaw_rate: Clip of the yaw-rate command [rad/s]. A person turns round in ~2 s
+        (peaks over 2 rad/s); at 1 rad/s the robot came out of each turn ~1.5 rad behind.
     arm_observation: What the network sees of the arms: "own_targets" (its own arm targets at
         zero velocity, as if they tracked it perfectly) or "measured" (the IK-driven arms as
         they are). With the arms stretched forward "measured" made the PPO net walk backwards
@@ -94,14 +99,14 @@ class LocoIKCfg:
     arm_ik: ArmIKCfg = field(default_factory=ArmIKCfg)
     velocity_filter_s: float = 0.3
     position_gain: float = 1.0
-    yaw_gain: float = 1.0
+    yaw_gain: float = 2.0
     integral_gain: float = 0.4
     integral_limit: float = 0.5
     dead_band_mps: float = 0.08
     dead_band_radps: float = 0.08
-    max_forward_mps: float = 0.8
+    max_forward_mps: float = 1.2
     max_lateral_mps: float = 0.5
-    max_yaw_rate: float = 1.0
+    max_yaw_rate: float = 2.0
     arm_observation: Literal["own_targets", "measured"] = "own_targets"
     arm_frame: Literal["torso", "pelvis"] = "pelvis"
     balance_tilt: bool = True
