@@ -26,6 +26,7 @@ from policies.observation import (
     ObservationLayout,
     observation_terms,
     student_layout,
+    student_velocity_layout,
     teacher_layout,
 )
 
@@ -119,7 +120,8 @@ class CheckpointMetadata:
 
 
 def known_layouts() -> dict[str, ObservationLayout]:
-    return {layout.name: layout for layout in (student_layout(), teacher_layout())}
+    return {layout.name: layout for layout in (student_layout(), student_velocity_layout(),
+                                               teacher_layout())}
 
 
 @dataclass
@@ -317,6 +319,25 @@ def build_checkpoint_policy(sim, argument: str | None) -> CheckpointPolicy:
     at its own rate."""
     if not argument:
         raise CheckpointError("checkpoint:PATH needs a path to a .pt or .onnx checkpoint")
+    if _is_trained_student(argument):
+        # A student file says which joints had eta and compensation in training; the generic
+        # convention (eta on all or none) would run it in a loop it never saw.
+        from policies.training.student_policy import build_student_policy
+
+        return build_student_policy(sim, argument)
     policy = CheckpointPolicy(argument, sim.joint_names)
     policy.required_period_s = policy.policy_period_s
     return policy
+
+
+def _is_trained_student(path: str) -> bool:
+    """Whether `path` is an ONNX file with the `extremcontrol-training` entry (a student)."""
+    from policies.training.student_policy import read_training_metadata
+
+    if not path.endswith(".onnx") or not Path(path).is_file():
+        return False
+    try:
+        read_training_metadata(path)
+    except CheckpointError:
+        return False
+    return True

@@ -7,7 +7,7 @@ The paper's stages at a scale two cores can do (docs/training.md):
 * rollout.py, dagger.py, delayed_stream.py, randomisation.py: DAgger in the server's own loop
   (lock-step, free base, the feedforward PD at the deployment eta), with light domain
   randomisation (masses, friction, sensor noise, stream delay);
-* student_net.py, fit.py: the MLP on the student observation (197) and its fitting;
+* student_net.py, fit.py: the MLP on the student observation (197 or 233 floats) and its fitting;
 * export.py, student_policy.py: the ONNX with its metadata, and `student[:PATH]` that runs it;
 * train.py, evaluate.py, report.py: the run, its stays-up check, its log and curve.
 

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass, field
+from typing import Literal
 
 from server.operators.synthetic_operator import MOTIONS
 
@@ -109,7 +110,11 @@ class TrainCfg:
             go beside it.
         init: A student ONNX to start from (its weights and normalisation; `hidden` is then
             its own); "shipped": policies/checkpoints/student.onnx if it exists, else from
-            scratch; None: from scratch.
+            scratch; None: from scratch. A student of another layout is carried over term by
+            term, the terms it lacks entering with zero weights (`StudentMLP.on_layout`).
+        observation: The student's observation layout: "extremcontrol-student-vel" (the
+            targets' link velocities too, so that it can lead a moving target) or
+            "extremcontrol-student" (docs/observation.md).
         randomisation: Domain randomisation.
     """
 
@@ -138,6 +143,8 @@ class TrainCfg:
     seed: int = 0
     out: str = "runs/student/student.onnx"
     init: str | None = None
+    observation: Literal["extremcontrol-student-vel", "extremcontrol-student"] = (
+        "extremcontrol-student-vel")
     randomisation: RandomisationCfg = field(default_factory=RandomisationCfg)
 
     def __post_init__(self) -> None:

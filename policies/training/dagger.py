@@ -35,15 +35,19 @@ def beta_of(iteration: int, decay: float) -> float:
 class Dataset:
     """The aggregated data set: student observations and the expert's labels, as appended."""
 
-    def __init__(self) -> None:
+    def __init__(self, obs_size: int) -> None:
+        self.obs_size = int(obs_size)
         self._obs: list[np.ndarray] = []
         self._labels: list[np.ndarray] = []
         self._tags: list[int] = []
 
     def add(self, obs: np.ndarray, labels: np.ndarray, tag: int) -> None:
-        """Append (N, 197) observations and (N, 29) labels, tagged (e.g. the iteration)."""
+        """Append (N, obs_size) observations and (N, 29) labels, tagged (e.g. the iteration)."""
         if len(obs) != len(labels):
             raise ValueError(f"{len(obs)} observations but {len(labels)} labels")
+        if np.ndim(obs) != 2 or np.shape(obs)[1] != self.obs_size:
+            raise ValueError(f"observations of shape {np.shape(obs)}, "
+                             f"expected (N, {self.obs_size})")
         if len(obs):
             self._obs.append(np.asarray(obs, np.float32))
             self._labels.append(np.asarray(labels, np.float32))
@@ -53,9 +57,9 @@ class Dataset:
         return sum(len(o) for o in self._obs)
 
     def arrays(self) -> tuple[np.ndarray, np.ndarray]:
-        """(N, 197) observations and (N, 29) labels, everything so far."""
+        """(N, obs_size) observations and (N, 29) labels, everything so far."""
         if not self._obs:
-            return np.zeros((0, 197), np.float32), np.zeros((0, 29), np.float32)
+            return np.zeros((0, self.obs_size), np.float32), np.zeros((0, 29), np.float32)
         return np.concatenate(self._obs), np.concatenate(self._labels)
 
 

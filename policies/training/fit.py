@@ -25,7 +25,7 @@ def action_error(net: StudentMLP, obs: np.ndarray, labels: np.ndarray) -> float:
 def fit(net: StudentMLP, optimiser: torch.optim.Optimizer, obs: np.ndarray,
         labels: np.ndarray, epochs: int, batch_size: int, rng: np.random.Generator,
         progress: bool = False) -> list[float]:
-    """`epochs` passes over (obs (N, 197), labels (N, 29)) in shuffled batches; returns each
+    """`epochs` passes over (obs (N, obs_size), labels (N, 29)) in shuffled batches; returns each
     epoch's mean training loss."""
     x = torch.from_numpy(np.asarray(obs, np.float32))
     y = torch.from_numpy(np.asarray(labels, np.float32))

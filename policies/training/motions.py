@@ -59,8 +59,9 @@ def synthetic_operator(motion: str, rng: np.random.Generator | None,
     """The synthetic operator doing `motion`, its parameters drawn from `rng` (None: defaults).
 
     Ranges: walking speed -0.3..0.8 m/s (a quarter of the walks go backwards), turn rate
-    0.2..0.8 rad/s either way, frequency 0.3..0.9 Hz, hand amplitude 0.05..0.2 m, stature in
-    `body_height_m`, any heading.
+    0.2..0.8 rad/s either way, frequency 0.3..0.9 Hz, hand amplitude 0.05..0.2 m, `pace` peak
+    speed 0.6..1.4 m/s over legs of 2..3.5 m turning in 1.5..3 s, stature in `body_height_m`,
+    any heading.
     """
     if motion not in MOTIONS:
         raise ValueError(f"unknown motion {motion!r}; choose from {', '.join(MOTIONS)}")
@@ -73,7 +74,10 @@ def synthetic_operator(motion: str, rng: np.random.Generator | None,
                     frequency_hz=float(rng.uniform(0.3, 0.9)),
                     amplitude_m=float(rng.uniform(0.05, 0.2)), speed_mps=speed,
                     yaw_rate=float(rng.choice([-1.0, 1.0]) * rng.uniform(0.2, 0.8)),
-                    start_yaw=float(rng.uniform(-math.pi, math.pi)))
+                    start_yaw=float(rng.uniform(-math.pi, math.pi)),
+                    pace_speed_mps=float(rng.uniform(0.6, 1.4)),
+                    pace_length_m=float(rng.uniform(2.0, 3.5)),
+                    pace_turn_s=float(rng.uniform(1.5, 3.0)))
     return SyntheticOperator(HumanBody(height_m=float(rng.uniform(*body_height_m))), cfg)
 
 

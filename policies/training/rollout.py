@@ -109,7 +109,7 @@ class EpisodeResult:
     simulated_s: Simulated time it ran [s] (less than asked if the robot fell).
     fell: The pelvis went below the fall height.
     pelvis_min_m: Lowest pelvis height [m].
-    observations: (N, 197) what the student saw (noisy).
+    observations: (N, obs_size) what the student saw (noisy).
     labels: (N, 29) the expert's raw actions at those states.
     student_fraction: Share of ticks in which the student acted.
     wall_s: Wall time [s].
@@ -208,7 +208,8 @@ class Episodes:
         result = EpisodeResult(
             motion=source.name, simulated_s=loop.ticks * loop.cfg.policy_period_s, fell=fell,
             pelvis_min_m=float(loop.pelvis_height_min_m),
-            observations=np.array(dagger.observations, np.float32).reshape(-1, 197),
+            observations=np.array(dagger.observations, np.float32).reshape(
+                -1, student.checkpoint.layout.size),
             labels=np.array(dagger.labels, np.float32).reshape(-1, 29),
             student_fraction=float(acted.mean()) if acted.size else 0.0,
             wall_s=time.perf_counter() - start, randomisation=drawn)

@@ -1,4 +1,4 @@
-"""The student network: one MLP from the student observation (197) to 29 raw actions.
+"""The student network: one MLP from the student observation (197 or 233) to 29 raw actions.
 
 The observation's normalisation (mean and standard deviation of the training data) is part of
 the module, as buffers, so the exported ONNX takes the raw observation vector that
@@ -12,6 +12,8 @@ import numpy as np
 import torch
 from torch import nn
 
+from policies.observation import ObservationLayout
+
 __all__ = ["StudentMLP"]
 
 STD_FLOOR = 1e-2  # constant terms (a standing reference) must not blow up under normalisation
@@ -19,7 +21,8 @@ STD_FLOOR = 1e-2  # constant terms (a standing reference) must not blow up under
 
 class StudentMLP(nn.Module):
     """Args:
-    obs_size: Observation floats (197 for `extremcontrol-student`).
+    obs_size: Observation floats (197 for `extremcontrol-student`, 233 for
+        `extremcontrol-student-vel`).
     action_size: Actions (29 joints).
     hidden: Hidden layer widths (ELU between them).
     """
@@ -44,12 +47,64 @@ class StudentMLP(nn.Module):
         """(batch, obs_size) raw observations -> (batch, action_size) raw actions."""
         return self.net((obs - self.obs_mean) / self.obs_std)
 
-    def set_normalisation(self, observations: np.ndarray) -> None:
-        """Normalise by the mean and standard deviation of `observations` (N, obs_size)."""
+    def set_normalisation(self, observations: np.ndarray,
+                          columns: np.ndarray | None = None) -> None:
+        """Normalise by the mean and standard deviation of `observations` (N, obs_size);
+        `columns` (obs_size,) bool: only those inputs (the others keep theirs)."""
         obs = np.asarray(observations, np.float64)
+        mean = torch.from_numpy(obs.mean(axis=0)).float()
+        std = torch.from_numpy(np.maximum(obs.std(axis=0), STD_FLOOR)).float()
         with torch.no_grad():
-            self.obs_mean.copy_(torch.from_numpy(obs.mean(axis=0)).float())
-            self.obs_std.copy_(torch.from_numpy(np.maximum(obs.std(axis=0), STD_FLOOR)).float())
+            if columns is None:
+                self.obs_mean.copy_(mean)
+                self.obs_std.copy_(std)
+            else:
+                keep = torch.from_numpy(np.asarray(columns, bool))
+                self.obs_mean[keep] = mean[keep]
+                self.obs_std[keep] = std[keep]
+
+    def on_layout(self, old: ObservationLayout, new: ObservationLayout,
+                  ) -> tuple[StudentMLP, np.ndarray]:
+        """This network taking layout `new` instead of `old`, computing the same actions.
+
+        The first layer's columns (and the normalisation) of every term both layouts have move
+        to where `new` puts the term; a term only `new` has comes in with zero weights, so the
+        actions do not depend on it until training gives it weights.
+
+        Returns:
+            The network, and (new.size,) bool: the inputs that are new.
+
+        Raises:
+            ValueError: `new` lacks a term of `old` (the network reads it), or `self` does not
+                take `old`.
+        """
+        if self.obs_mean.shape[0] != old.size:
+            raise ValueError(f"the network takes {self.obs_mean.shape[0]} floats, layout "
+                             f"{old.name} has {old.size}")
+        dropped = sorted(set(old.term_names) - set(new.term_names))
+        if dropped:
+            raise ValueError(f"layout {new.name} lacks {', '.join(dropped)}, which the network "
+                             "reads")
+        linears = [m for m in self.net if isinstance(m, nn.Linear)]
+        net = StudentMLP(new.size, linears[-1].out_features,
+                         tuple(m.out_features for m in linears[:-1]))
+        old_slices = old.slices()
+        fresh = np.ones(new.size, bool)
+        new_linears = [m for m in net.net if isinstance(m, nn.Linear)]
+        first_old, first_new = linears[0], new_linears[0]
+        with torch.no_grad():
+            for layer_old, layer_new in zip(linears[1:], new_linears[1:], strict=True):
+                layer_new.weight.copy_(layer_old.weight)
+                layer_new.bias.copy_(layer_old.bias)
+            first_new.bias.copy_(first_old.bias)
+            first_new.weight.zero_()
+            for name, where in new.slices().items():
+                if name in old_slices:
+                    first_new.weight[:, where] = first_old.weight[:, old_slices[name]]
+                    net.obs_mean[where] = self.obs_mean[old_slices[name]]
+                    net.obs_std[where] = self.obs_std[old_slices[name]]
+                    fresh[where] = False
+        return net, fresh
 
     @classmethod
     def from_onnx(cls, path) -> StudentMLP:

@@ -5,9 +5,9 @@ gains, the `extremcontrol-student` layout) plus a second ONNX metadata entry,
 `extremcontrol-training`, saying how it was trained: the expert's horizon h, the data, the
 held-out clips, and the joints that had the velocity feedforward (eta) and the model's gravity
 and coupling compensation. `StudentPolicy` is `CheckpointPolicy` with those masks applied, so
-the PD law around the network is the one it was trained in; `checkpoint:PATH` runs the same file
-with the checkpoint runtime's own convention (eta on every joint or none, gravity compensation
-on all joints).
+the PD law around the network is the one it was trained in. `checkpoint:PATH` given a student
+file builds this policy too: the checkpoint runtime's own convention (eta on every joint or
+none, gravity compensation on all joints) is not the loop the student was trained in.
 
 Without PATH it runs the shipped student, policies/checkpoints/student.onnx, and refuses with a
 one-line message naming the command that trains one while that file does not exist.

@@ -20,10 +20,11 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from policies.checkpoint import load_checkpoint
 from policies.training.config import TrainCfg
 from policies.training.dagger import Dataset, beta_of
 from policies.training.evaluate import stays_up
-from policies.training.export import export_student, student_metadata
+from policies.training.export import export_student, student_layout_named, student_metadata
 from policies.training.motions import MotionSource, split_clips
 from policies.training.report import log_paths, plot_curve, write_log
 from policies.training.rollout import Episodes, TrainingSetup, training_setup
@@ -74,6 +75,7 @@ def _training_entry(cfg: TrainCfg, setup: TrainingSetup, split, iterations: int,
                      "clips_missing": list(split.missing)},
         "iterations": iterations, "samples": samples, "beta_decay": cfg.beta_decay,
         "hidden": hidden, "init": None if init is None else str(init),
+        "observation": cfg.observation,
         "randomisation": dataclasses.asdict(cfg.randomisation),
         "fall_height_m": cfg.fall_height_m, "seed": cfg.seed, "quick": cfg.quick,
         "commit": _commit(),
@@ -103,13 +105,20 @@ def train_student(cfg: TrainCfg, progress: bool = True) -> dict:
         raise ValueError("nothing to train on: no synthetic motions and no clips")
     setup = training_setup(cfg)
     meta = student_metadata(setup.joint_names, setup.default_pose, setup.action_scale,
-                            setup.kp, setup.kd, setup.policy_rate_hz)
-    net = (StudentMLP.from_onnx(init) if init is not None
-           else StudentMLP(meta.observation["size"], len(setup.joint_names), cfg.hidden))
+                            setup.kp, setup.kd, setup.policy_rate_hz, cfg.observation)
+    fresh_inputs = None  # inputs the init lacks: normalised on iteration 0's data
+    if init is not None:
+        net = StudentMLP.from_onnx(init)
+        layout = student_layout_named(cfg.observation)
+        init_layout = load_checkpoint(init, setup.joint_names).layout
+        if init_layout.name != layout.name:
+            net, fresh_inputs = net.on_layout(init_layout, layout)
+    else:
+        net = StudentMLP(meta.observation["size"], len(setup.joint_names), cfg.hidden)
     hidden = [m.out_features for m in net.net if isinstance(m, torch.nn.Linear)][:-1]
     optimiser = torch.optim.Adam(net.parameters(), lr=cfg.learning_rate)
     episodes = Episodes(cfg, setup)
-    data = Dataset()
+    data = Dataset(int(meta.observation["size"]))
     iterations: list[dict] = []
     initial_error = float("nan")
     wall_per_sim = 1.5  # wall s per simulated s, refined by every episode
@@ -136,6 +145,8 @@ def train_student(cfg: TrainCfg, progress: bool = True) -> dict:
             if i == 0:
                 if init is None:
                     net.set_normalisation(obs)
+                elif fresh_inputs is not None:
+                    net.set_normalisation(obs, fresh_inputs)
                 initial_error = action_error(net, obs, labels)
             on_policy = action_error(net, obs, labels)
             data.add(obs, labels, i)

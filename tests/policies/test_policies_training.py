@@ -19,7 +19,7 @@ torch = pytest.importorskip("torch")
 from policies.checkpoint import CheckpointPolicy, load_checkpoint  # noqa: E402
 from policies.errors import PolicyError  # noqa: E402
 from policies.loco_ik import LocoIKPolicy  # noqa: E402
-from policies.observation import student_layout  # noqa: E402
+from policies.observation import student_layout, student_velocity_layout  # noqa: E402
 from policies.policy_registry import make_policy, policy_base_mode, policy_usages  # noqa: E402
 from policies.training import student_policy  # noqa: E402
 from policies.training.config import QuickTrainCfg, RandomisationCfg, quick_cfg  # noqa: E402
@@ -132,6 +132,37 @@ def test_student_by_name_runs_with_the_masks_it_was_trained_with(setup, student_
         make_policy("student", sim)
     monkeypatch.setattr(student_policy, "SHIPPED_STUDENT", path)
     assert make_policy("student", sim).checkpoint.path == path
+    # The generic runtime's name for the same file runs it with its masks as well.
+    generic = make_policy(f"checkpoint:{path}", sim)
+    assert isinstance(generic, StudentPolicy)
+    np.testing.assert_array_equal(generic.feedforward_mask, arms)
+    np.testing.assert_array_equal(generic.act(obs).gravity_compensation, arms)
+
+
+def test_a_student_carried_onto_the_velocity_layout_acts_as_before(student_file):
+    _, net = student_file
+    old, new = student_layout(), student_velocity_layout()
+    widened, fresh = net.on_layout(old, new)
+    where = new.slices()["ref_link_velocities"]
+    expected_fresh = np.zeros(new.size, bool)
+    expected_fresh[where] = True
+    np.testing.assert_array_equal(fresh, expected_fresh)
+    rng = np.random.default_rng(1)
+    for _ in range(3):
+        obs_old = rng.normal(0.0, 1.0, old.size).astype(np.float32)
+        obs_new = np.empty(new.size, np.float32)
+        for name, at in old.slices().items():
+            obs_new[new.slices()[name]] = obs_old[at]
+        obs_new[where] = rng.normal(0.0, 5.0, where.stop - where.start)  # any velocities
+        np.testing.assert_allclose(widened.act(obs_new), net.act(obs_old), atol=1e-5)
+    # Normalising only the new inputs leaves the old ones' statistics as they were.
+    before = widened.obs_mean.clone()
+    widened.set_normalisation(rng.normal(3.0, 2.0, (100, new.size)), fresh)
+    np.testing.assert_array_equal(widened.obs_mean[~torch.from_numpy(fresh)],
+                                  before[~torch.from_numpy(fresh)])
+    assert abs(float(widened.obs_mean[where].mean()) - 3.0) < 0.3
+    with pytest.raises(ValueError, match="lacks ref_link_velocities"):
+        widened.on_layout(new, old)
 
 
 def _episode(setup, student, motion, seconds, beta, horizon_s, records=None):
