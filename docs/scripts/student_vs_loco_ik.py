@@ -1,12 +1,16 @@
 """The shipped student against `loco-ik` on the same motions, in the same loop (issue 17, item 3).
 
-Each synthetic motion with its default parameters, streamed at 120 Hz into the server's loop in
-lock-step exactly as training evaluates (`policies.training.rollout.make_loop`: dt_sim 5 ms,
-50 Hz, η 0.9, ω_n 10, free base), once with `student[:PATH]` and once with `loco-ik`. Per run:
-whether the pelvis stayed above 0.6 m, its lowest height, pelvis E_pos, hands E_l_pos and
-E_l_rot (means over the teleoperated ticks), and the policy stage's p50 / p99 [ms].
+Each synthetic motion with its default parameters (`pace`: back and forth over 3 m at up to
+1.4 m/s) and each named OMOMO clip (played forwards, then backwards, and so on: a long run on a
+short real recording without a jump), streamed at 120 Hz into the server's loop in lock-step
+exactly as training evaluates (`policies.training.rollout.make_loop`: dt_sim 5 ms, 50 Hz, η 0.9,
+ω_n 10, free base), once with `student[:PATH]` and once with `loco-ik`. Per run: whether the
+pelvis stayed above 0.6 m, its lowest height, pelvis E_pos, hands E_l_pos and E_l_rot (means
+over the teleoperated ticks), and the policy stage's p50 / p99 [ms].
 
-    python docs/scripts/student_vs_loco_ik.py [--student FILE] [--seconds 30] [--json OUT]
+    python docs/scripts/student_vs_loco_ik.py [--student FILE] [--seconds 30] \
+        [--motions walk pace] [--clips sub10_largebox_049] [--policies student loco-ik] \
+        [--json OUT]
 """
 
 from __future__ import annotations
@@ -15,18 +19,23 @@ import argparse
 import json
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
 from controller import tracking_errors
 from policies.training.config import TrainCfg
 from policies.training.rollout import STREAM_HZ, make_loop
+from server.bench.floor_bench import ClipOperator
 from server.operators.streams import SyntheticStream
 from server.operators.synthetic_operator import MOTIONS, MotionCfg, SyntheticOperator
 
 
 def run(policy: str, motion: str, seconds: float, cfg: TrainCfg) -> dict:
-    operator = SyntheticOperator(motion=MotionCfg(motion=motion))
+    if motion in MOTIONS:
+        operator = SyntheticOperator(motion=MotionCfg(motion=motion))
+    else:  # a clip: data/clips/<name>.pt
+        operator = ClipOperator(Path(cfg.clip_dir) / f"{motion}.pt", ping_pong=True)
     loop = make_loop(cfg, SyntheticStream(operator, source="synthetic", rate_hz=STREAM_HZ),
                      policy=policy)
     records: list = []
@@ -64,17 +73,27 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--student", default=None, help="a student ONNX (default: the shipped)")
     parser.add_argument("--seconds", type=float, default=30.0)
-    parser.add_argument("--motions", nargs="+", default=list(MOTIONS), choices=list(MOTIONS))
+    parser.add_argument("--motions", nargs="*", default=list(MOTIONS), choices=list(MOTIONS))
+    parser.add_argument("--clips", nargs="*", default=[],
+                        help="OMOMO clips in data/clips/ (docs/scripts/clip_through_bridge.py)")
+    parser.add_argument("--policies", nargs="+", default=["student", "loco-ik"],
+                        choices=["student", "loco-ik"])
     parser.add_argument("--json", default="-")
     args = parser.parse_args()
     cfg = TrainCfg()
+    missing = [c for c in args.clips if not (Path(cfg.clip_dir) / f"{c}.pt").is_file()]
+    if missing:
+        parser.error(f"no clip {', '.join(missing)} in {cfg.clip_dir}/: fetch the clips with "
+                     "docs/scripts/clip_through_bridge.py")
     student = "student" if args.student is None else f"student:{args.student}"
+    policies = [student if p == "student" else p for p in args.policies]
     rows = []
-    for motion in args.motions:
-        for policy in (student, "loco-ik"):
+    for motion in [*args.motions, *args.clips]:
+        for policy in policies:
             rows.append(run(policy, motion, args.seconds, cfg))
             print(json.dumps(rows[-1]), file=sys.stderr, flush=True)
     text = json.dumps({"script": "docs/scripts/student_vs_loco_ik.py", "seconds": args.seconds,
+                       "student": args.student or "policies/checkpoints/student.onnx",
                        "timestep": cfg.timestep, "eta": cfg.eta, "rows": rows}, indent=1)
     if args.json == "-":
         print(text)

@@ -3,8 +3,10 @@
 The paper's policy MLP [1024, 512, 256] (ReLU) on the student observation, exported by
 `policies.export_checkpoint` to TorchScript and ONNX and timed through `load_checkpoint`'s
 runners, single-threaded and with each runtime's default thread count; and the holosoma
-locomotion nets (ONNX) as `policies.locomotion` runs them. Each case: warm-up calls, then
-`calls` timed calls of one observation each; p50 / p99 / max in microseconds.
+locomotion nets (ONNX) as `policies.locomotion` runs them; and the shipped student's
+observation builder and network on inputs its loop produced (`student_cases`). Each case:
+warm-up calls, then `calls` timed calls of one observation each; p50 / p99 / max in
+microseconds.
 """
 
 from __future__ import annotations
@@ -19,6 +21,8 @@ from tqdm import tqdm
 
 HIDDEN = (1024, 512, 256)
 TARGET_P99_US = 1000.0
+STUDENT_TARGET_P99_US = 300.0  # issue 17: the shipped student's network
+_STUDENT_TICKS = 400  # 8 s: calibration at 1 s, engaged from 3 s
 _WARMUP = 50
 
 
@@ -35,7 +39,7 @@ def paper_mlp(inputs: int, outputs: int, hidden=HIDDEN, seed: int = 0):
     return torch.nn.Sequential(*layers)
 
 
-def _time(run, obs: np.ndarray, calls: int) -> dict[str, float]:
+def _time(run, obs: np.ndarray | None, calls: int) -> dict[str, float]:
     for _ in range(_WARMUP):
         run(obs)
     samples = np.empty(calls)
@@ -105,6 +109,7 @@ def run_policy_benchmark(calls: int = 2000, progress: bool = True) -> dict[str, 
                 cases[f"holosoma_{model}_{label}"] = _time(net.infer, x, calls)
             bar.update()
     bar.close()
+    cases.update(student_cases(calls, progress))
     best = min(v["p99_us"] for k, v in cases.items() if k.startswith("mlp_") and "p99_us" in v)
     return {
         "benchmark": "policy",
@@ -116,4 +121,58 @@ def run_policy_benchmark(calls: int = 2000, progress: bool = True) -> dict[str, 
         "target_p99_us": TARGET_P99_US,
         "mlp_best_p99_us": best,
         "meets_target": bool(best <= TARGET_P99_US),
+        "student_target_p99_us": STUDENT_TARGET_P99_US,
+        "student_meets_target": bool(
+            cases.get("student_inference", {}).get("p99_us", np.inf) <= STUDENT_TARGET_P99_US),
+    }
+
+
+def student_cases(calls: int, progress: bool = False) -> dict[str, dict]:
+    """The shipped student as the loop runs it, on inputs the loop really produced.
+
+    A lock-step loop (the training's, `policies.training.rollout.make_loop`) runs `student`
+    on the reciprocating hand for `_STUDENT_TICKS` ticks while every `PolicyInput` is kept; then
+    three cases replay those inputs: `student_observe` (the observation builder),
+    `student_inference` (the ONNX network alone) and `student_stage` (both, what the loop's
+    "policy" stage holds). Skipped with the reason where no student is shipped.
+    """
+    from policies.training.config import TrainCfg
+    from policies.training.rollout import STREAM_HZ, make_loop
+    from policies.training.student_policy import SHIPPED_STUDENT
+    from server.operators.streams import SyntheticStream
+    from server.operators.synthetic_operator import MotionCfg, SyntheticOperator
+
+    if not SHIPPED_STUDENT.exists():
+        return {"student_stage": {"skipped": f"{SHIPPED_STUDENT} does not exist"}}
+    operator = SyntheticOperator(motion=MotionCfg(motion="reciprocate"))
+    loop = make_loop(TrainCfg(), SyntheticStream(operator, source="synthetic",
+                                                 rate_hz=STREAM_HZ), policy="student")
+    policy = loop.policy
+    inputs: list = []
+    observe = policy.observe
+
+    def keep(policy_input):
+        inputs.append(policy_input)
+        return observe(policy_input)
+
+    policy.observe = keep
+    for _ in tqdm(range(_STUDENT_TICKS), desc="student in the loop", disable=not progress,
+                  file=sys.stderr, leave=False):
+        loop.tick()
+    policy.observe = observe
+    inputs = inputs[-_STUDENT_TICKS // 2:]  # engaged: the operator is being followed
+    observations = [observe(i) for i in inputs]
+    run = policy.checkpoint.run
+    cycle = {"k": 0}
+
+    def replay(step):
+        def call(_):
+            cycle["k"] = (cycle["k"] + 1) % len(inputs)
+            return step(cycle["k"])
+        return call
+
+    return {
+        "student_observe": _time(replay(lambda k: observe(inputs[k])), None, calls),
+        "student_inference": _time(replay(lambda k: run(observations[k])), None, calls),
+        "student_stage": _time(replay(lambda k: policy.act(observe(inputs[k]))), None, calls),
     }
