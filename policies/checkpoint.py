@@ -25,6 +25,7 @@ from policies.observation import (
     ObservationInputs,
     ObservationLayout,
     observation_terms,
+    student_gait_layout,
     student_layout,
     student_velocity_layout,
     teacher_layout,
@@ -121,7 +122,7 @@ class CheckpointMetadata:
 
 def known_layouts() -> dict[str, ObservationLayout]:
     return {layout.name: layout for layout in (student_layout(), student_velocity_layout(),
-                                               teacher_layout())}
+                                               student_gait_layout(), teacher_layout())}
 
 
 @dataclass
@@ -282,10 +283,17 @@ class CheckpointPolicy(Policy):
                                             self.default_pose.shape).copy()
         self._last_action = np.zeros(len(self.joint_names))
         self._prev_targets: tuple[np.ndarray, np.ndarray] | None = None
+        self.gait = None
+        if {"gait_command", "gait_clock"} & set(layout.term_names):
+            from policies.gait_observer import GaitObserver
+
+            self.gait = GaitObserver(policy_period_s=self.policy_period_s)
 
     def reset(self, state: RobotState, default_pose: np.ndarray) -> None:
         self._last_action = np.zeros(len(self.joint_names))
         self._prev_targets = None
+        if self.gait is not None:
+            self.gait.reset()
 
     def observe(self, inputs: PolicyInput) -> np.ndarray:
         p, q = np.asarray(inputs.target_positions), np.asarray(inputs.target_quats)
@@ -295,7 +303,9 @@ class CheckpointPolicy(Policy):
         obs_in = ObservationInputs(target_positions=np.stack([prev[0], p]),
                                    target_quats=np.stack([prev[1], q]),
                                    frame_period_s=inputs.policy_period_s, state=inputs.state,
-                                   last_action=self._last_action)
+                                   last_action=self._last_action,
+                                   gait=None if self.gait is None else self.gait(
+                                       inputs.state, p, q, inputs.policy_period_s))
         try:
             return layout.pack(observation_terms(obs_in, layout))
         except ObservationError as exc:

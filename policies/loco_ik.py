@@ -129,6 +129,59 @@ class LocoIKObservation:
     hand_quats: np.ndarray
 
 
+class OperatorCommand:
+    """The locomotion command (vx, vy in the robot's heading frame, yaw rate) from the mapped
+    pelvis targets: their velocity (backward difference, first-order filter), plus a pull
+    towards the target pelvis position and heading with an integral (`position_gain`,
+    `yaw_gain`, `integral_gain`; 0 makes it the operator's velocity alone), a dead band and
+    clips. Stateful: one call per policy tick.
+
+    Args:
+        cfg: `LocoIKCfg` (its command fields are read on every call).
+    """
+
+    def __init__(self, cfg: LocoIKCfg):
+        self.cfg = cfg
+        self.reset()
+
+    def reset(self) -> None:
+        self._prev: tuple[np.ndarray, float] | None = None
+        self._velocity = np.zeros(3)
+        self._integral = np.zeros(3)
+
+    def __call__(self, state: RobotState, positions: np.ndarray, quats: np.ndarray,
+                 period_s: float) -> np.ndarray:
+        """(3,) the command for `state` and the (6, 3) / (6, 4) targets of this tick."""
+        cfg = self.cfg
+        target_xy = positions[PELVIS, :2]
+        target_yaw = float(yaw_of(quats[PELVIS]))
+        if self._prev is not None and period_s > 0:
+            prev_xy, prev_yaw = self._prev
+            raw = np.array([*(target_xy - prev_xy) / period_s,
+                            _wrap(target_yaw - prev_yaw) / period_s])
+            alpha = period_s / (cfg.velocity_filter_s + period_s)
+            self._velocity += alpha * (raw - self._velocity)
+        self._prev = (target_xy.copy(), target_yaw)
+
+        robot_yaw = float(yaw_of(state.pelvis_quat))
+        c, s = np.cos(robot_yaw), np.sin(robot_yaw)
+        to_heading = np.array([[c, s], [-s, c]])  # world -> robot heading frame
+        error = np.array([*to_heading @ (target_xy - state.pelvis_position[:2]),
+                          _wrap(target_yaw - robot_yaw)])
+        intent = np.concatenate([to_heading @ self._velocity[:2], self._velocity[2:]])
+        intent += np.array([cfg.position_gain, cfg.position_gain, cfg.yaw_gain]) * error
+        # The dead band acts on what the operator asks for (feedforward + proportional), so a
+        # wound-up integral never keeps a standing robot stepping.
+        if np.hypot(intent[0], intent[1]) < cfg.dead_band_mps and abs(
+                intent[2]) < cfg.dead_band_radps:
+            return np.zeros(3)
+        self._integral = np.clip(self._integral + cfg.integral_gain * error * period_s,
+                                 -cfg.integral_limit, cfg.integral_limit)
+        limits = np.array([cfg.max_forward_mps, cfg.max_lateral_mps, cfg.max_yaw_rate])
+        return np.clip(intent + self._integral, -limits, limits)
+
+
+
 class LocoIKPolicy(Policy):
     """Locomotion network on legs + waist, IK on the arms.
 
@@ -172,46 +225,12 @@ class LocoIKPolicy(Policy):
             model = shared_g1_model(G1ModelCfg(base_mode="free", floor=False))
         self.ik = ArmIK(model, self.cfg.arm_ik)
         self._arm_index = np.array([self.joint_names.index(n) for n in self.ik.joint_names])
-        self._prev: tuple[np.ndarray, float] | None = None
-        self._velocity = np.zeros(3)
-        self._integral = np.zeros(3)
+        self.command = OperatorCommand(self.cfg)
 
     def reset(self, state: RobotState, default_pose: np.ndarray) -> None:
         self.net.reset()
         self.ik.reset(np.asarray(state.q)[self._arm_index])
-        self._prev = None
-        self._velocity = np.zeros(3)
-        self._integral = np.zeros(3)
-
-    def _command(self, state: RobotState, positions: np.ndarray, quats: np.ndarray,
-                 period_s: float) -> np.ndarray:
-        cfg = self.cfg
-        target_xy = positions[PELVIS, :2]
-        target_yaw = float(yaw_of(quats[PELVIS]))
-        if self._prev is not None and period_s > 0:
-            prev_xy, prev_yaw = self._prev
-            raw = np.array([*(target_xy - prev_xy) / period_s,
-                            _wrap(target_yaw - prev_yaw) / period_s])
-            alpha = period_s / (cfg.velocity_filter_s + period_s)
-            self._velocity += alpha * (raw - self._velocity)
-        self._prev = (target_xy.copy(), target_yaw)
-
-        robot_yaw = float(yaw_of(state.pelvis_quat))
-        c, s = np.cos(robot_yaw), np.sin(robot_yaw)
-        to_heading = np.array([[c, s], [-s, c]])  # world -> robot heading frame
-        error = np.array([*to_heading @ (target_xy - state.pelvis_position[:2]),
-                          _wrap(target_yaw - robot_yaw)])
-        intent = np.concatenate([to_heading @ self._velocity[:2], self._velocity[2:]])
-        intent += np.array([cfg.position_gain, cfg.position_gain, cfg.yaw_gain]) * error
-        # The dead band acts on what the operator asks for (feedforward + proportional), so a
-        # wound-up integral never keeps a standing robot stepping.
-        if np.hypot(intent[0], intent[1]) < cfg.dead_band_mps and abs(
-                intent[2]) < cfg.dead_band_radps:
-            return np.zeros(3)
-        self._integral = np.clip(self._integral + cfg.integral_gain * error * period_s,
-                                 -cfg.integral_limit, cfg.integral_limit)
-        limits = np.array([cfg.max_forward_mps, cfg.max_lateral_mps, cfg.max_yaw_rate])
-        return np.clip(intent + self._integral, -limits, limits)
+        self.command.reset()
 
     def _own_arm_targets(self) -> np.ndarray:
         targets = np.empty(len(self.joint_names))
@@ -222,7 +241,7 @@ class LocoIKPolicy(Policy):
         state = inputs.state
         positions = np.asarray(inputs.target_positions, float)
         quats = np.asarray(inputs.target_quats, float)
-        command = self._command(state, positions, quats, inputs.policy_period_s)
+        command = self.command(state, positions, quats, inputs.policy_period_s)
         self.net.advance_clock(command)
         q = np.asarray(state.q, float)[self._perm]
         qd = np.asarray(state.qd, float)[self._perm]

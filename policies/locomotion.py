@@ -32,6 +32,7 @@ from controller.quaternion import quat_apply, quat_conjugate
 from policies.errors import CheckpointError
 
 __all__ = [
+    "GaitClock",
     "HOLOSOMA_DEFAULT_POSE",
     "HOLOSOMA_MODELS",
     "LocomotionCfg",
@@ -115,6 +116,43 @@ class LocomotionCfg:
     intra_op_threads: int = 1
 
 
+class GaitClock:
+    """holosoma's two-foot gait clock: left at 0 and right at pi when walking starts, both
+    advancing by one tick per call, both frozen at pi while the command is below
+    `stand_threshold`.
+
+    Args:
+        gait_period_s: Period of the clock [s].
+        policy_period_s: One tick [s].
+        stand_threshold: Command norm below which the clock freezes (m/s and rad/s).
+
+    Attributes:
+        phase: (2,) left and right foot [rad], in [-pi, pi).
+        standing: Whether the clock is frozen.
+    """
+
+    def __init__(self, gait_period_s: float = 1.0, policy_period_s: float = 0.02,
+                 stand_threshold: float = 0.01):
+        self._phase_dt = 2.0 * np.pi * policy_period_s / gait_period_s
+        self.stand_threshold = float(stand_threshold)
+        self.reset()
+
+    def reset(self) -> None:
+        self.phase = np.array([0.0, np.pi])
+        self.standing = False
+
+    def advance(self, command: np.ndarray) -> None:
+        """One tick for command (3,) vx, vy [m/s], yaw rate [rad/s]."""
+        self.phase = np.fmod(self.phase + self._phase_dt + np.pi, 2.0 * np.pi) - np.pi
+        threshold = self.stand_threshold
+        if np.hypot(command[0], command[1]) < threshold and abs(command[2]) < threshold:
+            self.phase[:] = np.pi
+            self.standing = True
+        elif self.standing:
+            self.phase = np.array([0.0, np.pi])
+            self.standing = False
+
+
 class LocomotionNet:
     """One holosoma locomotion network with its gait clock and last action.
 
@@ -156,27 +194,30 @@ class LocomotionNet:
                 f"{[o.shape for o in outputs]}, {self.kp.size} kp, {self.kd.size} kd")
         self._input = inputs[0].name
         self.default_pose = np.array([HOLOSOMA_DEFAULT_POSE.get(j, 0.0) for j in self.joint_names])
-        self._phase_dt = 2.0 * np.pi * self.cfg.policy_period_s / self.cfg.gait_period_s
+        self.clock = GaitClock(self.cfg.gait_period_s, self.cfg.policy_period_s,
+                               self.cfg.stand_threshold)
         self._obs = np.zeros((1, OBS_SIZE), dtype=np.float32)
         self.reset()
 
     def reset(self) -> None:
         """Zero the last action and start the clock as holosoma's policy start does."""
         self.last_action = np.zeros(len(self.joint_names))
-        self.phase = np.array([0.0, np.pi])
-        self.standing = False
+        self.clock.reset()
+
+    @property
+    def phase(self) -> np.ndarray:
+        """(2,) the gait clock of the left and right foot [rad]."""
+        return self.clock.phase
+
+    @property
+    def standing(self) -> bool:
+        """Whether the clock is frozen (the command below the stand threshold)."""
+        return self.clock.standing
 
     def advance_clock(self, command: np.ndarray) -> None:
         """One tick of the gait clock for command (vx, vy, yaw rate) (holosoma's order of work:
         the clock moves before the observation is built)."""
-        self.phase = np.fmod(self.phase + self._phase_dt + np.pi, 2.0 * np.pi) - np.pi
-        threshold = self.cfg.stand_threshold
-        if np.hypot(command[0], command[1]) < threshold and abs(command[2]) < threshold:
-            self.phase[:] = np.pi
-            self.standing = True
-        elif self.standing:
-            self.phase = np.array([0.0, np.pi])
-            self.standing = False
+        self.clock.advance(command)
 
     def observation(self, q, qd, pelvis_quat, angular_velocity, command) -> np.ndarray:
         """The (100,) float32 observation, from the state in the network's joint order.

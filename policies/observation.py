@@ -39,6 +39,7 @@ __all__ = [
     "ObservationLayout",
     "observation_terms",
     "student_layout",
+    "student_gait_layout",
     "student_velocity_layout",
     "teacher_layout",
 ]
@@ -79,6 +80,10 @@ def _terms(horizon: int, n: int) -> dict[str, ObsTerm]:
         ("residual_joint_config", 2 * n, "priv", False),
         ("residual_link_poses", 9 * NUM_LINKS, "priv", False),
         ("foot_contact_force", 4, "priv", False),
+        # The loco-ik expert's own locomotion interface, computed from the targets alone
+        # (policies.gait_observer): only the gait student has them.
+        ("gait_command", 3, "gait", True),
+        ("gait_clock", 4, "gait", True),
     ]
     return {name: ObsTerm(name, size, group, dep) for name, size, group, dep in rows}
 
@@ -152,7 +157,7 @@ class ObservationLayout:
 def student_layout() -> ObservationLayout:
     """[o_ref(1), o_diff, o_proprio] of the deployable student / teleop policies (197)."""
     names = [t.name for t in _terms(1, NUM_JOINTS).values()
-             if t.deployable and t.name != "ref_link_velocities"]
+             if t.deployable and t.name != "ref_link_velocities" and t.group != "gait"]
     return ObservationLayout(name="extremcontrol-student", version=LAYOUT_VERSION, horizon=1,
                              term_names=tuple(names))
 
@@ -162,15 +167,28 @@ def student_velocity_layout() -> ObservationLayout:
     policy needs to lead a moving target. With one frame the reference says where the hands
     are, not where they go; the velocities are the backward difference of the frames t-1 and
     t (a history of two frames, as the paper's student has a history of targets)."""
-    names = [t.name for t in _terms(1, NUM_JOINTS).values() if t.deployable]
+    names = [t.name for t in _terms(1, NUM_JOINTS).values()
+             if t.deployable and t.group != "gait"]
     return ObservationLayout(name="extremcontrol-student-vel", version=LAYOUT_VERSION,
+                             horizon=1, term_names=tuple(names))
+
+
+def student_gait_layout() -> ObservationLayout:
+    """`student_velocity_layout` plus the loco-ik expert's gait interface (240): its locomotion
+    command (vx, vy in the robot's heading frame [m/s], yaw rate [rad/s]) and its two-foot gait
+    clock (cos, sin of the left and right phase), both computed from the targets as the expert
+    computes them. The expert steps by its own clock, which nothing else in the observation
+    shows: without it, a student's labels depend on a phase it cannot see."""
+    names = [t.name for t in _terms(1, NUM_JOINTS).values() if t.deployable]
+    return ObservationLayout(name="extremcontrol-student-gait", version=LAYOUT_VERSION,
                              horizon=1, term_names=tuple(names))
 
 
 def teacher_layout(horizon: int = 32) -> ObservationLayout:
     """[o_ref(H), o_diff, o_proprio, o_priv] of the privileged teacher (the paper: H = 32)."""
+    names = [t.name for t in _terms(horizon, NUM_JOINTS).values() if t.group != "gait"]
     return ObservationLayout(name=f"extremcontrol-teacher-h{horizon}", version=LAYOUT_VERSION,
-                             horizon=horizon, term_names=tuple(_terms(horizon, NUM_JOINTS)))
+                             horizon=horizon, term_names=tuple(names))
 
 
 @dataclass(frozen=True)
@@ -188,6 +206,8 @@ class ObservationInputs:
         target_force_share: (2,) contact-force share of frame t (offline sequences only; see
             `policies.contact.contact_force_share`).
         mass_kg: Robot mass, for the measured force share [kg].
+        gait: (7,) the expert's locomotion command (3) and gait clock (cos L, cos R, sin L,
+            sin R) of this tick (`policies.gait_observer.GaitObserver`; gait terms only).
     """
 
     target_positions: np.ndarray
@@ -199,6 +219,7 @@ class ObservationInputs:
     retargeted_qd: np.ndarray | None = None
     target_force_share: np.ndarray | None = None
     mass_kg: float | None = None
+    gait: np.ndarray | None = None
 
 
 def _in_frame(frame_p, frame_q, positions, quats):
@@ -288,4 +309,7 @@ def observation_terms(inputs: ObservationInputs, layout: ObservationLayout) -> d
         mass = _require(inputs.mass_kg, "mass_kg", "foot_contact_force")
         terms["foot_contact_force"] = np.concatenate(
             [np.asarray(share, float), measured_force_share(s.foot_forces, mass)])
+    if wanted & {"gait_command", "gait_clock"}:
+        gait = np.asarray(_require(inputs.gait, "gait", "gait_command"), float)
+        terms["gait_command"], terms["gait_clock"] = gait[:3], gait[3:]
     return {name: terms[name] for name in layout.term_names}

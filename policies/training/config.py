@@ -112,9 +112,11 @@ class TrainCfg:
             its own); "shipped": policies/checkpoints/student.onnx if it exists, else from
             scratch; None: from scratch. A student of another layout is carried over term by
             term, the terms it lacks entering with zero weights (`StudentMLP.on_layout`).
-        observation: The student's observation layout: "extremcontrol-student-vel" (the
-            targets' link velocities too, so that it can lead a moving target) or
-            "extremcontrol-student" (docs/observation.md).
+        observation: The student's observation layout: "extremcontrol-student-gait" (the
+            targets' link velocities, and the expert's locomotion command and gait clock
+            computed from the targets as the expert does: the expert steps by that clock),
+            "extremcontrol-student-vel" (the velocities only) or "extremcontrol-student" (the
+            paper's terms alone; docs/observation.md).
         randomisation: Domain randomisation.
     """
 
@@ -143,8 +145,8 @@ class TrainCfg:
     seed: int = 0
     out: str = "runs/student/student.onnx"
     init: str | None = None
-    observation: Literal["extremcontrol-student-vel", "extremcontrol-student"] = (
-        "extremcontrol-student-vel")
+    observation: Literal["extremcontrol-student-gait", "extremcontrol-student-vel",
+                         "extremcontrol-student"] = "extremcontrol-student-gait"
     randomisation: RandomisationCfg = field(default_factory=RandomisationCfg)
 
     def __post_init__(self) -> None:

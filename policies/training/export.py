@@ -14,7 +14,8 @@ from policies.training.student_policy import TRAINING_KEY
 __all__ = ["STUDENT_LAYOUTS", "export_student", "student_layout_named", "student_metadata"]
 
 #: The layouts a student can be trained on (deployable, one frame).
-STUDENT_LAYOUTS: tuple[str, ...] = ("extremcontrol-student", "extremcontrol-student-vel")
+STUDENT_LAYOUTS: tuple[str, ...] = ("extremcontrol-student", "extremcontrol-student-vel",
+                                     "extremcontrol-student-gait")
 
 
 def student_layout_named(name: str) -> ObservationLayout:

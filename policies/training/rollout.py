@@ -55,6 +55,19 @@ def expert_setup(expert, cfg: TrainCfg) -> None:
         expert.cfg.position_gain = expert.cfg.yaw_gain = expert.cfg.integral_gain = 0.0
 
 
+def expert_command_settings(cfg: TrainCfg) -> dict:
+    """The expert's command settings (`policies.gait_observer.GAIT_FIELDS`) as `expert_setup`
+    leaves them: what a gait student's own `GaitObserver` must run to see the expert's clock."""
+    from types import SimpleNamespace
+
+    from policies.gait_observer import GAIT_FIELDS
+    from policies.loco_ik import LocoIKCfg
+
+    expert = SimpleNamespace(cfg=LocoIKCfg())
+    expert_setup(expert, cfg)
+    return {name: float(getattr(expert.cfg, name)) for name in GAIT_FIELDS}
+
+
 @dataclass(frozen=True)
 class TrainingSetup:
     """What the student's file must say about the loop it is trained in.

@@ -96,6 +96,14 @@ class StudentPolicy(CheckpointPolicy):
         self.gravity_mask = _mask(self.training["gravity_compensation_joints"],
                                   self.joint_names, "gravity_compensation_joints", source)
         self.horizon_s = float(self.training["horizon_s"])
+        if self.gait is not None and "gait_command" in self.training:
+            from policies.gait_observer import GaitObserver
+
+            try:
+                self.gait = GaitObserver(self.training["gait_command"],
+                                         policy_period_s=self.policy_period_s)
+            except (TypeError, ValueError) as exc:
+                raise CheckpointError(f"{source}: gait_command: {exc}") from None
 
     @property
     def last_action(self) -> np.ndarray:

@@ -27,7 +27,12 @@ from policies.training.evaluate import stays_up
 from policies.training.export import export_student, student_layout_named, student_metadata
 from policies.training.motions import MotionSource, split_clips
 from policies.training.report import log_paths, plot_curve, write_log
-from policies.training.rollout import Episodes, TrainingSetup, training_setup
+from policies.training.rollout import (
+    Episodes,
+    TrainingSetup,
+    expert_command_settings,
+    training_setup,
+)
 from policies.training.student_policy import SHIPPED_STUDENT, StudentPolicy
 
 __all__ = ["train_student"]
@@ -76,6 +81,7 @@ def _training_entry(cfg: TrainCfg, setup: TrainingSetup, split, iterations: int,
         "iterations": iterations, "samples": samples, "beta_decay": cfg.beta_decay,
         "hidden": hidden, "init": None if init is None else str(init),
         "observation": cfg.observation,
+        "gait_command": expert_command_settings(cfg),
         "randomisation": dataclasses.asdict(cfg.randomisation),
         "fall_height_m": cfg.fall_height_m, "seed": cfg.seed, "quick": cfg.quick,
         "commit": _commit(),

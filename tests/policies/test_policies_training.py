@@ -19,7 +19,11 @@ torch = pytest.importorskip("torch")
 from policies.checkpoint import CheckpointPolicy, load_checkpoint  # noqa: E402
 from policies.errors import PolicyError  # noqa: E402
 from policies.loco_ik import LocoIKPolicy  # noqa: E402
-from policies.observation import student_layout, student_velocity_layout  # noqa: E402
+from policies.observation import (  # noqa: E402
+    student_gait_layout,
+    student_layout,
+    student_velocity_layout,
+)
 from policies.policy_registry import make_policy, policy_base_mode, policy_usages  # noqa: E402
 from policies.training import student_policy  # noqa: E402
 from policies.training.config import QuickTrainCfg, RandomisationCfg, quick_cfg  # noqa: E402
@@ -27,7 +31,12 @@ from policies.training.delayed_stream import DelayedStream  # noqa: E402
 from policies.training.export import export_student, student_metadata  # noqa: E402
 from policies.training.motions import MotionSource, split_clips  # noqa: E402
 from policies.training.randomisation import PrivateModel  # noqa: E402
-from policies.training.rollout import Episodes, expert_setup, training_setup  # noqa: E402
+from policies.training.rollout import (  # noqa: E402
+    Episodes,
+    expert_command_settings,
+    expert_setup,
+    training_setup,
+)
 from policies.training.student_net import StudentMLP  # noqa: E402
 from policies.training.student_policy import StudentPolicy  # noqa: E402
 from server.cli.generate import UsageError  # noqa: E402
@@ -194,6 +203,40 @@ def test_the_expert_sees_the_operator_h_ahead(setup, student_file):
     moved = [np.linalg.norm(dagger.expert_inputs[k].target_positions[0]
                             - records[k].target_positions[0]) for k in ticks]
     assert np.mean(moved) > 0.015
+
+
+def test_a_gait_student_sees_the_clock_its_expert_steps_by(setup, student_file, tmp_path):
+    # The gait terms are computed by the student's own runtime from the targets; the expected
+    # values are a second loco-ik's command and gait clock replaying the expert's inputs.
+    _, net = student_file
+    layout = student_gait_layout()
+    assert layout.size == 240 and layout.deployable
+    widened, _ = net.on_layout(student_layout(), layout)
+    cfg = quick_cfg()
+    meta = student_metadata(setup.joint_names, setup.default_pose, setup.action_scale,
+                            setup.kp, setup.kd, setup.policy_rate_hz, layout.name)
+    training = {"horizon_s": 0.0, "feedforward_joints": list(setup.feedforward_joints),
+                "gravity_compensation_joints": list(setup.gravity_joints),
+                "gait_command": expert_command_settings(cfg), "hidden": [32, 16]}
+    path = export_student(widened, tmp_path / "gait.onnx", meta, training)
+    result, dagger, _ = _episode(setup, StudentPolicy(path, setup.joint_names), "walk", 6.0,
+                                 1.0, 0.0)
+    assert not result.fell
+    shadow = LocoIKPolicy(setup.joint_names)
+    expert_setup(shadow, cfg)
+    shadow.reset(dagger.expert_inputs[0].state, setup.default_pose)
+    at = layout.slices()
+    walking = 0
+    for k, inputs in enumerate(dagger.expert_inputs):
+        command = shadow.observe(inputs).command
+        phase = shadow.net.phase
+        np.testing.assert_allclose(result.observations[k][at["gait_command"]], command,
+                                   atol=1e-5)
+        np.testing.assert_allclose(result.observations[k][at["gait_clock"]],
+                                   np.concatenate([np.cos(phase), np.sin(phase)]), atol=1e-5)
+        walking += not shadow.net.standing
+    # Both states were seen: standing until the walk starts (3 s), then stepping.
+    assert 50 < walking < len(dagger.expert_inputs) - 50
 
 
 def test_dagger_labels_are_the_experts_actions_on_the_students_states(setup, student_file):
