@@ -6,11 +6,12 @@ short real recording without a jump), streamed at 120 Hz into the server's loop 
 exactly as training evaluates (`policies.training.rollout.make_loop`: dt_sim 5 ms, 50 Hz, η 0.9,
 ω_n 10, free base), once with `student[:PATH]` and once with `loco-ik`. Per run: whether the
 pelvis stayed above 0.6 m, its lowest height, pelvis E_pos, hands E_l_pos and E_l_rot (means
-over the teleoperated ticks), and the policy stage's p50 / p99 [ms].
+over the teleoperated ticks), and the policy stage's p50 / p99 [ms]. `loco-ik-before` is
+`loco-ik` with its command clips and yaw gain as they were before issue 17 (`LOCO_IK_BEFORE`).
 
     python docs/scripts/student_vs_loco_ik.py [--student FILE] [--seconds 30] \
-        [--motions walk pace] [--clips sub10_largebox_049] [--policies student loco-ik] \
-        [--json OUT]
+        [--motions walk pace] [--clips sub10_largebox_049] \
+        [--policies student loco-ik loco-ik-before] [--json OUT]
 """
 
 from __future__ import annotations
@@ -30,14 +31,24 @@ from server.bench.floor_bench import ClipOperator
 from server.operators.streams import SyntheticStream
 from server.operators.synthetic_operator import MOTIONS, MotionCfg, SyntheticOperator
 
+#: `loco-ik` as it was before issue 17 (commands clipped at 0.8 m/s and 1 rad/s, yaw gain 1):
+#: run beside today's to show what the new defaults changed.
+LOCO_IK_BEFORE = {"max_forward_mps": 0.8, "max_yaw_rate": 1.0, "yaw_gain": 1.0}
+
 
 def run(policy: str, motion: str, seconds: float, cfg: TrainCfg) -> dict:
+    before = policy == "loco-ik-before"
+    if before:
+        policy = "loco-ik"
     if motion in MOTIONS:
         operator = SyntheticOperator(motion=MotionCfg(motion=motion))
     else:  # a clip: data/clips/<name>.pt
         operator = ClipOperator(Path(cfg.clip_dir) / f"{motion}.pt", ping_pong=True)
     loop = make_loop(cfg, SyntheticStream(operator, source="synthetic", rate_hz=STREAM_HZ),
                      policy=policy)
+    if before:
+        for name, value in LOCO_IK_BEFORE.items():
+            setattr(loop.policy.cfg, name, value)
     records: list = []
     loop.listeners.append(records.append)
     start = time.perf_counter()
@@ -47,7 +58,7 @@ def run(policy: str, motion: str, seconds: float, cfg: TrainCfg) -> dict:
             break
     wall = time.perf_counter() - start
     tracked = [r for r in records if r.target_positions is not None]
-    out = {"policy": policy.split(":")[0], "motion": motion,
+    out = {"policy": "loco-ik-before" if before else policy.split(":")[0], "motion": motion,
            "simulated_s": round(loop.ticks * loop.cfg.policy_period_s, 2),
            "pelvis_min_m": round(float(loop.pelvis_height_min_m), 3),
            "stayed_up": bool(loop.pelvis_height_min_m > 0.6 and loop.policy_errors == 0),
@@ -77,7 +88,7 @@ def main() -> int:
     parser.add_argument("--clips", nargs="*", default=[],
                         help="OMOMO clips in data/clips/ (docs/scripts/clip_through_bridge.py)")
     parser.add_argument("--policies", nargs="+", default=["student", "loco-ik"],
-                        choices=["student", "loco-ik"])
+                        choices=["student", "loco-ik", "loco-ik-before"])
     parser.add_argument("--json", default="-")
     args = parser.parse_args()
     cfg = TrainCfg()

@@ -75,10 +75,12 @@ class TrainCfg:
         horizon_s: How far ahead of the student's targets the expert's are [s] (0: no
             future; the paper's robot leads its operator by about the control delay).
         expert_feedback: Keep the expert's pull towards the target pelvis position and heading
-            (and its integral). It reads the robot's world pose, which the student does not
-            observe, so its labels then depend on something the student cannot see; off, the
-            expert follows the operator's velocity alone (the student cannot correct a global
-            drift either way).
+            (and its integral), as `loco-ik` runs. It reads the robot's world pose. A gait
+            student sees the command that pull makes (`gait_command`, computed from the same
+            pose by its own runtime), so it can correct a global drift as `loco-ik` does; the
+            other layouts do not observe the world pose, and their labels would depend on
+            something they cannot see. Off, the expert follows the operator's velocity alone
+            and drifts (pelvis E_pos 0.69 m on 20 s of `walk`).
         iterations: DAgger iterations (iteration 0: the expert acts; then the student).
         beta_decay: Probability that the expert acts in a tick of iteration i is
             beta_decay ** i (1 in iteration 0).
@@ -106,6 +108,9 @@ class TrainCfg:
         eval_height_m: The pelvis must stay above this in the check [m].
         minutes: Wall-clock budget: no iteration starts that would end past it [min].
         seed: Seed of every random draw (motions, randomisation, mixing, the network).
+        keep_iterations: Keep the student of every iteration (`iterN.onnx`, each with its
+            training entry) in `<out without .onnx>.iterations/`, to pick an earlier one by
+            evaluation; otherwise they live in a temporary directory.
         out: The ONNX file to write; its training log (.train.json) and curve (.train.png)
             go beside it.
         init: A student ONNX to start from (its weights and normalisation; `hidden` is then
@@ -122,7 +127,7 @@ class TrainCfg:
 
     quick: bool = False
     horizon_s: float = 0.05
-    expert_feedback: bool = False
+    expert_feedback: bool = True
     iterations: int = 16
     beta_decay: float = 0.8
     motions: tuple[str, ...] = ALL_SYNTHETIC
@@ -143,6 +148,7 @@ class TrainCfg:
     eval_height_m: float = 0.6
     minutes: float = 85.0
     seed: int = 0
+    keep_iterations: bool = False
     out: str = "runs/student/student.onnx"
     init: str | None = None
     observation: Literal["extremcontrol-student-gait", "extremcontrol-student-vel",

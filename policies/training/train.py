@@ -10,6 +10,7 @@ the loop (`student:PATH`), and the log and the curve go beside it.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import subprocess
 import sys
@@ -130,7 +131,12 @@ def train_student(cfg: TrainCfg, progress: bool = True) -> dict:
     wall_per_sim = 1.5  # wall s per simulated s, refined by every episode
     eval_sim_s = cfg.eval_s * len(cfg.eval_motions) + (
         0.0 if cfg.quick else 20.0 * len(split.held_out))  # a clip runs ~15 s
-    with tempfile.TemporaryDirectory(prefix="student-") as work:
+    with contextlib.ExitStack() as stack:
+        if cfg.keep_iterations:
+            work = str(Path(cfg.out).with_suffix("")) + ".iterations"
+            Path(work).mkdir(parents=True, exist_ok=True)
+        else:
+            work = stack.enter_context(tempfile.TemporaryDirectory(prefix="student-"))
         bar = tqdm(range(cfg.iterations), desc="DAgger", disable=not progress, file=sys.stderr)
         for i in bar:
             last_wall = iterations[-1]["wall_s"] if iterations else 0.0

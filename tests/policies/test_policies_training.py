@@ -331,7 +331,7 @@ def test_a_tiny_run_writes_the_student_its_log_and_curve_and_the_loss_falls(tmp_
 
     cfg = quick_cfg(iterations=2, motions=("reciprocate",), episode_s=4.0, epochs=40,
                     batch_size=64, eval_s=1.0, hidden=(32,), init=None,
-                    out=str(tmp_path / "s.onnx"))
+                    out=str(tmp_path / "s.onnx"), keep_iterations=True)
     log = train_student(cfg, progress=False)
     assert log["checks"]["loss_fell"]
     assert (tmp_path / "s.onnx").stat().st_size == log["size_bytes"] > 0
@@ -342,3 +342,7 @@ def test_a_tiny_run_writes_the_student_its_log_and_curve_and_the_loss_falls(tmp_
     assert training["samples"] == sum(it["samples_new"] for it in log["iterations"])
     assert [it["beta"] for it in log["iterations"]] == [1.0, cfg.beta_decay]
     assert log["stays_up"][0]["motion"] == "reciprocate"
+    # Every iteration's student is kept, each loadable by name with its own training entry.
+    kept = sorted((tmp_path / "s.iterations").glob("iter*.onnx"))
+    assert [p.name for p in kept] == ["iter0.onnx", "iter1.onnx"]
+    assert student_policy.read_training_metadata(kept[0])["iterations"] == 0
