@@ -57,7 +57,9 @@ class LocoIKCfg:
     arm_ik: The arm solver.
     velocity_filter_s: Time constant of the low-pass filter on the target velocities [s].
     position_gain: Planar pelvis position error -> velocity command [1/s].
-    yaw_gain: Heading error -> yaw-rate command [1/s].
+    yaw_gain: Heading error -> yaw-rate command [1/s]. 2 kept a standing robot stepping to
+        correct small heading errors (calibration, 120 s: 258 support switches and hands
+        15.4 mm, against 3.9 mm at 1) and did not help pacing (0.68 against 0.69 m).
     integral_gain: Integral of the position and heading errors in the robot's heading frame ->
         command [1/s^2], integrated only while the robot steps. It cancels the network's own
         bias: with the arms stretched forward the PPO net walks ~0.35 m/s faster than
@@ -68,8 +70,9 @@ class LocoIKCfg:
     max_forward_mps: Clip of the forward (and backward) command [m/s]. Above the network's
         own top speed (measured with commands up to 2.5 m/s: ~0.7 m/s for "ppo", ~0.8 m/s for
         "fastsac") a higher clip still lets the command saturate the net while the robot is
-        behind; 0.8 m/s left it 0.82 m behind a person pacing at 1.4 m/s, 1.2 m/s (with the
-        yaw settings below) 0.62 m (docs/training.md, `pace`).
+        behind. Over 120 s of `pace` (a person walking back and forth at up to 1.4 m/s) 0.8 m/s
+        and 1 rad/s left the pelvis 0.87 m from its target on average, 1.2 m/s and 2 rad/s
+        0.69 m (README, *The learned student*).
     max_lateral_mps: Clip of the lateral command [m/s].
     max_yaw_rate: Clip of the yaw-rate command [rad/s]. A person turns round in ~2 s
         (peaks over 2 rad/s); at 1 rad/s the robot came out of each turn ~1.5 rad behind.
@@ -99,7 +102,7 @@ class LocoIKCfg:
     arm_ik: ArmIKCfg = field(default_factory=ArmIKCfg)
     velocity_filter_s: float = 0.3
     position_gain: float = 1.0
-    yaw_gain: float = 2.0
+    yaw_gain: float = 1.0
     integral_gain: float = 0.4
     integral_limit: float = 0.5
     dead_band_mps: float = 0.08

@@ -175,9 +175,9 @@ register_policy(PolicySpec(
     builder="policies.checkpoint:build_checkpoint_policy",
     base_mode_of="policies.checkpoint:checkpoint_base_mode", argument="PATH"))
 register_policy(PolicySpec(
-    name="student", summary="the learned whole-body student (one MLP, the paper's observation, "
-    "free base); PATH: another student ONNX. Without PATH the shipped "
-    "policies/checkpoints/student.onnx"
+    name="student", summary="the learned whole-body student (one MLP on the paper's link "
+    "observation with the expert's gait clock, free base); PATH: another student ONNX. "
+    "Without PATH the shipped policies/checkpoints/student.onnx"
     + ("" if _shipped_student().exists() else " (none shipped yet: extremcontrol train student)"),
     builder="policies.training.student_policy:build_student_policy", base_mode="free",
     argument="PATH", argument_required=False))
