@@ -219,11 +219,15 @@ def test_every_cause_then_a_flood_over_zenoh(server, fuzzer):
     # ---------------------------------------------------------------- the flood
     # From another process, as an outside client would (and so that the sender's own CPU,
     # GIL and buffers are not charged to the server).
+    # Holds are counted from here: one CI run saw the stream go stale while the recording
+    # started or in the quiet window (damped by the time of the check, no hold counted during
+    # the flood itself), and the recovery below covers that case too.
+    holds = loop.safety.holds
     started = loop.submit(cmd.Recording("start", task="flood")).result(10.0)
     quiet = _window(loop, FLOOD_S)  # the same span without the flood, for comparison
     gc.collect()
     rss_before = rss_mb()
-    misses, ticks, holds = loop.deadline_misses, loop.ticks, loop.safety.holds
+    misses, ticks = loop.deadline_misses, loop.ticks
     tick_times: list[float] = []
     loop.listeners.append(lambda record: tick_times.append(time.monotonic()))
     accepted_before = health["flood"].frames
@@ -275,7 +279,7 @@ def test_every_cause_then_a_flood_over_zenoh(server, fuzzer):
     # stream past the staleness threshold now and then (seen once in ~10 runs); then the only
     # allowed outcome is the safe hold, and tracking comes back when the operator resumes.
     held = loop.safety.holds - holds
-    print(f"safe holds during the flood: {held}")
+    print(f"safe holds from the recording's start to the flood's end: {held}")
     if held:
         assert loop.snapshot.safety in ("hold", "damped")
         loop.submit(cmd.Resume()).result(10.0)
