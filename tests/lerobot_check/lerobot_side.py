@@ -146,8 +146,15 @@ def check_delta_timestamps(plan, ref, fps: int) -> dict:
                 want_pad = np.array([not start <= i + o < stop for o in offsets])
                 require(np.array_equal(pad, want_pad), f"{key}_is_pad at frame {i}: {pad}")
                 rows = [min(max(i + o, start), stop - 1) for o in offsets]  # ends repeated
-                require(np.array_equal(item[key].numpy(), ref[key][rows]),
-                        f"{key} window at frame {i} differs")
+                got, want = item[key].numpy(), ref[key][rows]
+                if key == "observation.environment_state":
+                    # The velocities come from two implementations, as in the values check
+                    # above: equal to 1e-5; the pose values exactly.
+                    same = (np.array_equal(got[:, :42], want[:, :42])
+                            and np.allclose(got[:, 42:], want[:, 42:], rtol=1e-6, atol=1e-5))
+                else:
+                    same = np.array_equal(got, want)
+                require(same, f"{key} window at frame {i} differs")
                 checked += 1
     return {"windows": checked, "offsets": offsets}
 
