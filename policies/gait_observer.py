@@ -30,8 +30,8 @@ class GaitObserver:
     """Command and gait clock from the targets, one call per policy tick.
 
     Args:
-        command: `LocoIKCfg` values of GAIT_FIELDS (None: loco-ik's defaults with the pull
-            towards the target pose off, as the training's expert runs).
+        command: `LocoIKCfg` values of GAIT_FIELDS (None: loco-ik's defaults, as the
+            training's expert runs by default).
         gait_period_s: The clock's period [s].
         policy_period_s: One tick [s].
         stand_threshold: Command norm below which the clock freezes.
@@ -39,18 +39,13 @@ class GaitObserver:
 
     def __init__(self, command: dict | None = None, gait_period_s: float = 1.0,
                  policy_period_s: float = 0.02, stand_threshold: float = 0.01):
-        values = dict(command) if command is not None else {
-            "position_gain": 0.0, "yaw_gain": 0.0, "integral_gain": 0.0}
+        values = dict(command or {})
         unknown = sorted(set(values) - set(GAIT_FIELDS))
         if unknown:
             raise ValueError(f"unknown gait command settings: {', '.join(unknown)}")
         self.cfg = dataclasses.replace(LocoIKCfg(), **values)
         self.command = OperatorCommand(self.cfg)
         self.clock = GaitClock(gait_period_s, policy_period_s, stand_threshold)
-
-    def settings(self) -> dict:
-        """The GAIT_FIELDS values in force (for a checkpoint's metadata)."""
-        return {name: float(getattr(self.cfg, name)) for name in GAIT_FIELDS}
 
     def reset(self) -> None:
         self.command.reset()

@@ -1,4 +1,5 @@
-"""The student network: one MLP from the student observation (197 or 233) to 29 raw actions.
+"""The student network: one MLP from the student observation (197, 233 or 240) to 29 raw
+actions.
 
 The observation's normalisation (mean and standard deviation of the training data) is part of
 the module, as buffers, so the exported ONNX takes the raw observation vector that
@@ -22,7 +23,7 @@ STD_FLOOR = 1e-2  # constant terms (a standing reference) must not blow up under
 class StudentMLP(nn.Module):
     """Args:
     obs_size: Observation floats (197 for `extremcontrol-student`, 233 for
-        `extremcontrol-student-vel`).
+        `extremcontrol-student-vel`, 240 for `extremcontrol-student-gait`).
     action_size: Actions (29 joints).
     hidden: Hidden layer widths (ELU between them).
     """
