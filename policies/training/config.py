@@ -88,6 +88,10 @@ class TrainCfg:
             with randomised speed, rate, frequency, stature and heading).
         clips: Real motion clips (OMOMO, data/clips/) to train on; None: every clip found
             there that is not held out.
+        clip_variants: Episodes of each training clip per iteration, each a variant drawn
+            afresh (`policies.training.clip_variants.draw_variant`: mirrored half of the time,
+            0.7-1.3x as fast, 0.9-1.1x as tall, any heading), played forwards then backwards
+            for `episode_s` (one pass if longer).
         held_out_clips: Clips never trained on, kept for evaluation (recorded in the
             checkpoint).
         clip_dir: Where the clips are (docs/scripts/clip_through_bridge.py fetches them).
@@ -132,6 +136,7 @@ class TrainCfg:
     beta_decay: float = 0.8
     motions: tuple[str, ...] = ALL_SYNTHETIC
     clips: tuple[str, ...] | None = None
+    clip_variants: int = 3
     held_out_clips: tuple[str, ...] = ("sub10_largebox_049",)
     clip_dir: str = "data/clips"
     episode_s: float = 20.0
@@ -162,6 +167,8 @@ class TrainCfg:
             raise ValueError(f"iterations must be at least 1, got {self.iterations}")
         if not 0.0 <= self.beta_decay <= 1.0:
             raise ValueError(f"beta_decay must be within [0, 1], got {self.beta_decay}")
+        if self.clip_variants < 1:
+            raise ValueError(f"clip_variants must be at least 1, got {self.clip_variants}")
         if not self.episode_s > 0.0:
             raise ValueError(f"episode_s must be positive, got {self.episode_s}")
         if self.epochs < 1 or self.batch_size < 1 or not self.learning_rate > 0:

@@ -5,7 +5,9 @@ A `MotionSource` names one motion and builds an operator for an episode: an obje
 are the tracked links), as `server.operators.streams.SyntheticStream` renders. Synthetic motions
 are drawn with a random speed, turn rate, frequency, amplitude, stature and heading; a clip
 plays as `server.bench.floor_bench.ClipOperator` converts it (six SMPL-H bodies, a calibration
-pose first).
+pose first); in training (`rng` given) each episode plays a variant of it
+(`policies.training.clip_variants`: mirrored, faster or slower, scaled, turned, forwards then
+backwards).
 
 `split_clips` finds the clips and keeps whole ones out of training: what it returns is what
 the checkpoint's metadata records.
@@ -19,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
+from policies.training.clip_variants import ClipVariant, draw_variant
 from server.operators.synthetic_operator import MOTIONS, HumanBody, MotionCfg, SyntheticOperator
 
 __all__ = ["ClipSplit", "MotionSource", "split_clips", "synthetic_operator"]
@@ -41,17 +44,24 @@ class MotionSource:
     path: Path | None = None
 
     def operator(self, rng: np.random.Generator | None, body_height_m=(1.55, 1.90)):
-        """An operator for one episode; `rng` None plays the motion's defaults (evaluation)."""
+        """An operator for one episode; `rng` None plays the motion's defaults (evaluation: a
+        clip as captured, once), else one drawn from it (a clip: a `ClipVariant`)."""
         if self.kind == "clip":
             from server.bench.floor_bench import ClipOperator
 
             assert self.path is not None
-            return ClipOperator(self.path)
+            if rng is None:
+                return ClipOperator(self.path)
+            return ClipVariant(ClipOperator(self.path, ping_pong=True), draw_variant(rng))
         return synthetic_operator(self.name, rng, body_height_m)
 
     def duration_s(self, operator, episode_s: float) -> float:
-        """How long an episode of it lasts [s]: `episode_s`, a clip its own length."""
-        return float(operator.duration_s) if self.kind == "clip" else episode_s
+        """How long an episode of it lasts [s]: `episode_s`; a clip played once its own
+        length, one that plays on (a training variant) `episode_s` or one pass if longer."""
+        if self.kind != "clip":
+            return episode_s
+        own = float(operator.duration_s)
+        return max(episode_s, own) if operator.ping_pong else own
 
 
 def synthetic_operator(motion: str, rng: np.random.Generator | None,

@@ -1,11 +1,11 @@
 """`train_student`: the whole run, expert -> DAgger -> ONNX -> stays-up check.
 
-Each iteration plays every training motion once in the real loop (policies/training/rollout.py)
-with the student of the previous iteration, exported to ONNX and run through the deployed
-runtime (`StudentPolicy`), acting in a share 1 - beta of the ticks; the expert labels every
-visited state; the new samples join the aggregated data set and the MLP trains on all of it for
-a few epochs. The final student is written to `cfg.out` with its metadata, checked by name in
-the loop (`student:PATH`), and the log and the curve go beside it.
+Each iteration plays every synthetic training motion once and each clip `clip_variants` times
+(varied) in the real loop (policies/training/rollout.py) with the student of the previous iteration,
+exported to ONNX and run through the deployed runtime (`StudentPolicy`), acting in a share 1 - beta
+of the ticks; the expert labels every visited state; the new samples join the aggregated data set
+and the MLP trains on all of it for a few epochs. The final student is written to `cfg.out` with its
+metadata, checked by name in the loop (`student:PATH`), and the log and the curve go beside it.
 """
 
 from __future__ import annotations
@@ -76,7 +76,8 @@ def _training_entry(cfg: TrainCfg, setup: TrainingSetup, split, iterations: int,
         "feedforward_joints": list(setup.feedforward_joints),
         "gravity_compensation_joints": list(setup.gravity_joints),
         "coupling_compensation": True, "base_mode": "free",
-        "data": {"synthetic_motions": list(cfg.motions), "clips": [c.name for c in split.train]},
+        "data": {"synthetic_motions": list(cfg.motions), "clips": [c.name for c in split.train],
+                 "clip_variants": cfg.clip_variants},
         "held_out": {"clips": [c.name for c in split.held_out],
                      "clips_missing": list(split.missing)},
         "iterations": iterations, "samples": samples, "beta_decay": cfg.beta_decay,
@@ -107,7 +108,8 @@ def train_student(cfg: TrainCfg, progress: bool = True) -> dict:
     torch.manual_seed(cfg.seed)
     rng = np.random.default_rng(cfg.seed)
     split = split_clips(cfg.clip_dir, cfg.clips, cfg.held_out_clips)
-    sources = [MotionSource(m, "synthetic") for m in cfg.motions] + list(split.train)
+    sources = [MotionSource(m, "synthetic") for m in cfg.motions] + [
+        clip for clip in split.train for _ in range(cfg.clip_variants)]
     if not sources:
         raise ValueError("nothing to train on: no synthetic motions and no clips")
     setup = training_setup(cfg)
