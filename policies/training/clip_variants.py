@@ -1,11 +1,12 @@
 """Variants of a real clip for training: the same captured person, moving a little otherwise.
 
 Two OMOMO clips ship offline and one is held out, so the student sees one real recording. A
-`ClipVariant` plays it mirrored left for right, faster or slower, scaled and turned, forwards
-then backwards (`ClipOperator(ping_pong=True)`): the kinematics stay a real person's, the
-student does not learn one trajectory by heart. The calibration pose at the start is varied
-with the clip (the mapping calibrates on it), and the mirror keeps the link order: the left
-hand's motion, mirrored, becomes the right hand's.
+`ClipVariant` plays it mirrored left for right, faster or slower, scaled and turned, from a
+later start (the robot meets each part of the motion in another state), forwards then backwards
+(`ClipOperator(ping_pong=True)`): the kinematics stay a real person's, the student does not
+learn one trajectory by heart. The calibration pose at the start is varied with the clip (the
+mapping calibrates on it), and the mirror keeps the link order: the left hand's motion,
+mirrored, becomes the right hand's.
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from controller.engage import minimum_jerk, slerp
 from controller.quaternion import quat_from_yaw, quat_mul
 
 __all__ = ["ClipVariant", "VariantDraw", "draw_variant"]
@@ -32,25 +34,33 @@ class VariantDraw:
         the move into the first frame keep their length).
     scale: Positions scaled about the world origin (a taller or shorter person).
     yaw_rad: The whole scene turned about the world's vertical axis [rad].
+    start_s: Where in the captured motion the variant begins [s of clip time]: after the
+        calibration hold it blends into that frame instead of the first.
     """
 
     mirror: bool = False
     time_scale: float = 1.0
     scale: float = 1.0
     yaw_rad: float = 0.0
+    start_s: float = 0.0
 
     def __post_init__(self) -> None:
         if not (0.25 <= self.time_scale <= 4.0 and 0.5 <= self.scale <= 2.0):
             raise ValueError(f"time_scale must be within [0.25, 4] and scale within [0.5, 2], "
                              f"got {self.time_scale}, {self.scale}")
+        if not self.start_s >= 0.0:
+            raise ValueError(f"start_s must be at least 0 s, got {self.start_s}")
 
 
-def draw_variant(rng: np.random.Generator) -> VariantDraw:
-    """A variant: mirrored half of the time, 0.7-1.3x as fast, 0.9-1.1x as tall, any heading."""
+def draw_variant(rng: np.random.Generator, motion_s: float = 0.0) -> VariantDraw:
+    """A variant: mirrored half of the time, 0.7-1.3x as fast, 0.9-1.1x as tall, any heading,
+    and half of the time starting up to halfway into the `motion_s` seconds of captured motion."""
+    later = rng.random() < 0.5
     return VariantDraw(mirror=bool(rng.random() < 0.5),
                        time_scale=float(rng.uniform(0.7, 1.3)),
                        scale=float(rng.uniform(0.9, 1.1)),
-                       yaw_rad=float(rng.uniform(-math.pi, math.pi)))
+                       yaw_rad=float(rng.uniform(-math.pi, math.pi)),
+                       start_s=float(rng.uniform(0.0, 0.5 * motion_s)) if later else 0.0)
 
 
 class ClipVariant:
@@ -69,17 +79,30 @@ class ClipVariant:
         self.clip, self.draw = clip, draw
         self.ping_pong = bool(clip.ping_pong)
         start = clip.motion_start_s
-        self.duration_s = start + (clip.duration_s - start) / draw.time_scale
+        motion_s = clip.duration_s - start
+        if draw.start_s >= motion_s:
+            raise ValueError(f"start_s {draw.start_s} s is past the clip's {motion_s:.2f} s")
+        self.duration_s = start + (motion_s - draw.start_s) / draw.time_scale
         self._turn = quat_from_yaw(draw.yaw_rad)
         c, s = math.cos(draw.yaw_rad), math.sin(draw.yaw_rad)
         self._rotation = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
-    def _clip_time(self, t: float) -> float:
-        start = self.clip.motion_start_s
-        return t if t < start else start + (t - start) * self.draw.time_scale
+    def _clip_poses(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """The clip's poses at variant time `t`, before mirroring, scaling and turning."""
+        clip, start = self.clip, self.clip.motion_start_s
+        if t >= start:
+            clip_t = start + self.draw.start_s + (t - start) * self.draw.time_scale
+            return clip.tracker_poses(clip_t)
+        if t < clip.hold_s or self.draw.start_s == 0.0:
+            return clip.tracker_poses(t)
+        # The move from the calibration pose into the later first frame, as the clip moves
+        # into its own first frame.
+        s = float(minimum_jerk((t - clip.hold_s) / (start - clip.hold_s)))
+        (p0, q0), (p1, q1) = clip.tracker_poses(0.0), clip.tracker_poses(start + self.draw.start_s)
+        return (1 - s) * p0 + s * p1, slerp(q0, q1, s)
 
     def tracker_poses(self, t: float) -> tuple[np.ndarray, np.ndarray]:
-        positions, quats = self.clip.tracker_poses(self._clip_time(t))
+        positions, quats = self._clip_poses(t)
         positions, quats = np.array(positions, float), np.array(quats, float)
         if self.draw.mirror:
             # Reflection through the x-z plane: p -> M p, R -> M R M with M = diag(1, -1, 1),

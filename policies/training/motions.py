@@ -6,8 +6,8 @@ are the tracked links), as `server.operators.streams.SyntheticStream` renders. S
 are drawn with a random speed, turn rate, frequency, amplitude, stature and heading; a clip
 plays as `server.bench.floor_bench.ClipOperator` converts it (six SMPL-H bodies, a calibration
 pose first); in training (`rng` given) each episode plays a variant of it
-(`policies.training.clip_variants`: mirrored, faster or slower, scaled, turned, forwards then
-backwards).
+(`policies.training.clip_variants`: mirrored, faster or slower, scaled, turned, from a later
+start, forwards then backwards).
 
 `split_clips` finds the clips and keeps whole ones out of training: what it returns is what
 the checkpoint's metadata records.
@@ -52,7 +52,8 @@ class MotionSource:
             assert self.path is not None
             if rng is None:
                 return ClipOperator(self.path)
-            return ClipVariant(ClipOperator(self.path, ping_pong=True), draw_variant(rng))
+            clip = ClipOperator(self.path, ping_pong=True)
+            return ClipVariant(clip, draw_variant(rng, clip.duration_s - clip.motion_start_s))
         return synthetic_operator(self.name, rng, body_height_m)
 
     def duration_s(self, operator, episode_s: float) -> float:

@@ -87,6 +87,7 @@ class ClipOperator:
         self._p, self._q = positions[:, list(_SIX)], quats[:, list(_SIX)]
         self._pose = self._calibration_pose(positions[0])
         self.ping_pong = ping_pong
+        self.hold_s = _HOLD_S  # the calibration pose is held until here [s], then blended
         self.motion_start_s = _HOLD_S + _MOVE_S  # the captured motion plays from here [s]
         self.duration_s = self.motion_start_s + (len(positions) - 1) / _FPS
 

@@ -100,6 +100,25 @@ def test_a_turned_scaled_faster_variant_is_the_clip_at_its_own_time_rotated_and_
     assert variant.duration_s == pytest.approx(start + (clip.duration_s - start) / 1.25)
 
 
+def test_a_later_start_holds_the_calibration_pose_then_blends_into_the_later_frame(tmp_path):
+    clip = ClipOperator(_clip_file(tmp_path))
+    variant = ClipVariant(clip, VariantDraw(start_s=0.8))
+    start, hold = clip.motion_start_s, clip.hold_s
+    for t in (0.5, hold - 0.01):  # the calibration pose, as the clip holds it
+        np.testing.assert_allclose(variant.tracker_poses(t)[0], clip.tracker_poses(t)[0])
+    for t in (start, start + 0.6):  # then the clip 0.8 s later than it plays itself
+        np.testing.assert_allclose(variant.tracker_poses(t)[0],
+                                   clip.tracker_poses(t + 0.8)[0], atol=1e-9)
+    # The blend is continuous at both ends and passes between the two poses.
+    just_after, just_before = variant.tracker_poses(hold + 1e-4)[0], variant.tracker_poses(
+        start - 1e-4)[0]
+    np.testing.assert_allclose(just_after, clip.tracker_poses(0.0)[0], atol=1e-3)
+    np.testing.assert_allclose(just_before, clip.tracker_poses(start + 0.8)[0], atol=1e-3)
+    assert variant.duration_s == pytest.approx(clip.duration_s - 0.8)
+    with pytest.raises(ValueError, match="past the clip"):
+        ClipVariant(clip, VariantDraw(start_s=clip.duration_s))
+
+
 def test_training_plays_clip_variants_for_an_episode_and_evaluation_the_clip_once(tmp_path):
     source = MotionSource("clip", "clip", _clip_file(tmp_path))
     as_captured = source.operator(None)
@@ -112,6 +131,9 @@ def test_training_plays_clip_variants_for_an_episode_and_evaluation_the_clip_onc
     mirrors = sum(v.draw.mirror for v in draws)
     assert 8 <= mirrors <= 32  # half of the time
     assert all(0.7 <= v.draw.time_scale <= 1.3 and 0.9 <= v.draw.scale <= 1.1 for v in draws)
+    motion_s = as_captured.duration_s - as_captured.motion_start_s
+    later = [v.draw.start_s for v in draws if v.draw.start_s > 0]
+    assert 8 <= len(later) <= 32 and max(later) <= 0.5 * motion_s
     assert draw_variant(np.random.default_rng(3)) == draw_variant(np.random.default_rng(3))
 
 
