@@ -39,6 +39,7 @@ from console.browser import (  # noqa: E402
 )
 from console.layout import PANEL_WIDTH_PX, TABS  # noqa: E402
 from console.panels.metrics_panel import LATENCY_COLOURS, TRACKING_COLOURS  # noqa: E402
+from console.panels.tuning_panel import TuningPanel  # noqa: E402
 from server.app.headless import OperatorCfg  # noqa: E402
 from server.app.runtime import ServeCfg, TeleopServer  # noqa: E402
 from server.io.zenoh_config import ZenohCfg, free_tcp_endpoint  # noqa: E402
@@ -88,6 +89,23 @@ def _status(api) -> dict:
     return api.get("/api/status").json()
 
 
+def _server_holds(server, name: str, value: float) -> None:
+    """Wait until the console's server side holds `value` in the tuning field `name`.
+
+    The browser sends a typed number a moment after the keystrokes; on a loaded machine a click
+    on Apply can reach the server first, which then applies what it holds ("nothing to apply",
+    seen once in CI). A person types and clicks slower than that; the test waits as they would.
+    """
+    deadline = time.monotonic() + T / 1000.0
+    while time.monotonic() < deadline:
+        panels = [p for session in server.console.sessions() for p in session.panels
+                  if isinstance(p, TuningPanel)]
+        if any(p.inputs[name].value == value for p in panels):
+            return
+        time.sleep(0.05)
+    raise AssertionError(f"the server never held {name} = {value} typed in the browser")
+
+
 def _rgb(hex_colour: str) -> tuple[int, int, int]:
     return tuple(int(hex_colour[i:i + 2], 16) for i in (1, 3, 5))  # type: ignore[return-value]
 
@@ -134,6 +152,7 @@ def test_operator_calibrates_tunes_and_is_refused_out_of_range(served, tmp_path)
         # Tune η for the arms: staged in the field, sent by Apply, read back from the server.
         page.get_by_role("tab", name="Tune").click()
         page.get_by_label("η arms").fill("0.5")
+        _server_holds(server, "eta_arms", 0.5)
         page.get_by_role("button", name="Apply").click()
         expect(page.get_by_text("✔ applied")).to_be_visible()
         tuning = api.get("/api/tuning").json()
@@ -143,6 +162,7 @@ def test_operator_calibrates_tunes_and_is_refused_out_of_range(served, tmp_path)
         # ω_n out of range: refused with the loop's message, the field reverts, nothing changes.
         omega = page.get_by_label("ω_n (rad/s)")
         omega.fill("100")
+        _server_holds(server, "omega_n", 100.0)
         page.get_by_role("button", name="Apply").click()
         expect(page.get_by_text("ω_n = 100 rad/s is outside the allowed").first).to_be_visible()
         expect(omega).to_have_value("10")
