@@ -83,10 +83,16 @@ class TuningPanel(Panel):
         self.answer = gui.add_markdown("Edit the values, then press **Apply**.")
         self.theory = gui.add_markdown("")
         self._shown_in_force: dict[str, float] | None = None
+        self._seen_in_force: dict[str, float] | None = None  # as the last refresh saw it
+        self._pending_put: threading.Timer | None = None
 
     def _edited(self, event, name: str) -> None:
         if event.client is None:  # set by refresh, not typed
             return
+        if self._pending_put is not None:
+            # The operator typed after a forced show: its delayed second half must not
+            # overwrite what they typed.
+            self._pending_put.cancel()
         if _number(event.target.value) is None:
             self.session.put(self.answer, "content",
                              f"✖ **{LABELS[name]}** is not a number: type a value, then *Apply*")
@@ -140,9 +146,12 @@ class TuningPanel(Panel):
             else:
                 self.session.put(handle, "value", values[name])
         if force:
+            if self._pending_put is not None:
+                self._pending_put.cancel()
             timer = threading.Timer(0.3, self._put_values, args=(values,))
             timer.daemon = True
             timer.start()
+            self._pending_put = timer
         self.session.put(self.indirect, "value", indirect_label(values["eta_indirect"]))
         self._shown_in_force = values
 
@@ -153,9 +162,13 @@ class TuningPanel(Panel):
 
     def refresh(self, view) -> None:
         current = in_force(view.tuning)
-        if current != self._shown_in_force:
-            # Changed elsewhere (API, another browser): show what is in force now.
-            self._show(current, force=True)
+        if current != self._seen_in_force:
+            self._seen_in_force = current
+            if current != self._shown_in_force:
+                # Changed elsewhere (API, another browser): show what is in force now. Only
+                # on a change: a view taken before this panel's own Apply still holds the old
+                # values, and showing them would overwrite what the operator types next.
+                self._show(current, force=True)
         latency = view.status.get("latency") or {}
         console = self.session.console
         self.session.put(self.theory, "content", tuning_markdown(
