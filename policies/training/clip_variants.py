@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from controller.engage import minimum_jerk, slerp
-from controller.quaternion import quat_from_yaw, quat_mul
+from controller.quaternion import quat_from_yaw, quat_mul, quat_to_matrix
 
 __all__ = ["ClipVariant", "VariantDraw", "draw_variant"]
 
@@ -84,8 +84,7 @@ class ClipVariant:
             raise ValueError(f"start_s {draw.start_s} s is past the clip's {motion_s:.2f} s")
         self.duration_s = start + (motion_s - draw.start_s) / draw.time_scale
         self._turn = quat_from_yaw(draw.yaw_rad)
-        c, s = math.cos(draw.yaw_rad), math.sin(draw.yaw_rad)
-        self._rotation = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+        self._rotation = quat_to_matrix(self._turn)
 
     def _clip_poses(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         """The clip's poses at variant time `t`, before mirroring, scaling and turning."""
