@@ -102,6 +102,10 @@ class TrainCfg:
         batch_size: Samples per gradient step.
         learning_rate: Adam's step size.
         hidden: Hidden layer widths of the MLP.
+        input_clip: The MLP clips its normalised inputs to ±this many standard deviations
+            (None: not clipped; `StudentMLP`), so that a term the training data hardly varies
+            (the feet's roll and pitch: flat for the synthetic operator) cannot drive it far
+            outside what it learned when a new person's recording varies it.
         eta: Velocity feedforward ratio the student is trained (and deployed) with.
         omega_n: Natural frequency of the server's arm gains [rad/s].
         timestep: Physics step [s] (the locomotion net was trained on 5 ms).
@@ -117,10 +121,12 @@ class TrainCfg:
             evaluation; otherwise they live in a temporary directory.
         out: The ONNX file to write; its training log (.train.json) and curve (.train.png)
             go beside it.
-        init: A student ONNX to start from (its weights and normalisation; `hidden` is then
-            its own); "shipped": policies/checkpoints/student.onnx if it exists, else from
-            scratch; None: from scratch. A student of another layout is carried over term by
-            term, the terms it lacks entering with zero weights (`StudentMLP.on_layout`).
+        init: A student ONNX to start from (its weights; `hidden` is then its own; the
+            normalisation is taken afresh from iteration 0's data, the first layer changed to
+            compute the same actions: `StudentMLP.renormalise`); "shipped":
+            policies/checkpoints/student.onnx if it exists, else from scratch; None: from
+            scratch. A student of another layout is carried over term by term, the terms it
+            lacks entering with zero weights (`StudentMLP.on_layout`).
         observation: The student's observation layout: "extremcontrol-student-gait" (the
             targets' link velocities, and the expert's locomotion command and gait clock
             computed from the targets as the expert does: the expert steps by that clock),
@@ -144,6 +150,7 @@ class TrainCfg:
     batch_size: int = 512
     learning_rate: float = 1e-3
     hidden: tuple[int, ...] = (512, 256, 128)
+    input_clip: float | None = 5.0
     eta: float = 0.9
     omega_n: float = 10.0
     timestep: float = 0.005
@@ -175,6 +182,8 @@ class TrainCfg:
             raise ValueError("epochs and batch_size must be at least 1, learning_rate positive")
         if not self.hidden or min(self.hidden) < 1:
             raise ValueError(f"hidden must list positive widths, got {self.hidden}")
+        if self.input_clip is not None and not self.input_clip > 0.0:
+            raise ValueError(f"input_clip must be positive (or None), got {self.input_clip}")
         if not self.minutes > 0:
             raise ValueError(f"minutes must be positive, got {self.minutes}")
         if not self.out.endswith(".onnx"):

@@ -26,14 +26,21 @@ class StudentMLP(nn.Module):
         `extremcontrol-student-vel`, 240 for `extremcontrol-student-gait`).
     action_size: Actions (29 joints).
     hidden: Hidden layer widths (ELU between them).
+    input_clip: Normalised inputs are clipped to ±this many standard deviations (None: not
+        clipped). A real person's feet roll and pitch where the synthetic operator's stay flat:
+        a term nearly constant in training sits tens of deviations out on a new recording,
+        and the network would extrapolate from it.
     """
 
     obs_mean: torch.Tensor
     obs_std: torch.Tensor
 
     def __init__(self, obs_size: int = 197, action_size: int = 29,
-                 hidden: tuple[int, ...] = (512, 256, 128)):
+                 hidden: tuple[int, ...] = (512, 256, 128), input_clip: float | None = None):
         super().__init__()
+        if input_clip is not None and not input_clip > 0.0:
+            raise ValueError(f"input_clip must be positive or None, got {input_clip}")
+        self.input_clip = input_clip
         self.register_buffer("obs_mean", torch.zeros(obs_size))
         self.register_buffer("obs_std", torch.ones(obs_size))
         layers: list[nn.Module] = []
@@ -46,7 +53,10 @@ class StudentMLP(nn.Module):
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         """(batch, obs_size) raw observations -> (batch, action_size) raw actions."""
-        return self.net((obs - self.obs_mean) / self.obs_std)
+        normalised = (obs - self.obs_mean) / self.obs_std
+        if self.input_clip is not None:
+            normalised = normalised.clamp(-self.input_clip, self.input_clip)
+        return self.net(normalised)
 
     def set_normalisation(self, observations: np.ndarray,
                           columns: np.ndarray | None = None) -> None:
@@ -63,6 +73,18 @@ class StudentMLP(nn.Module):
                 keep = torch.from_numpy(np.asarray(columns, bool))
                 self.obs_mean[keep] = mean[keep]
                 self.obs_std[keep] = std[keep]
+
+    def renormalise(self, observations: np.ndarray) -> None:
+        """Normalise by the statistics of `observations` (N, obs_size) and change the first
+        layer so that the network computes the same actions (exactly, where no input is
+        clipped): W' = W diag(s1 / s0), b' = b + W ((m1 - m0) / s0), for the old mean and
+        deviation m0, s0 and the new m1, s1."""
+        first = next(m for m in self.net if isinstance(m, nn.Linear))
+        old_mean, old_std = self.obs_mean.clone(), self.obs_std.clone()
+        self.set_normalisation(observations)
+        with torch.no_grad():
+            first.bias.add_(first.weight @ ((self.obs_mean - old_mean) / old_std))
+            first.weight.mul_((self.obs_std / old_std)[None, :])
 
     def on_layout(self, old: ObservationLayout, new: ObservationLayout,
                   ) -> tuple[StudentMLP, np.ndarray]:
@@ -88,7 +110,7 @@ class StudentMLP(nn.Module):
                              "reads")
         linears = [m for m in self.net if isinstance(m, nn.Linear)]
         net = StudentMLP(new.size, linears[-1].out_features,
-                         tuple(m.out_features for m in linears[:-1]))
+                         tuple(m.out_features for m in linears[:-1]), self.input_clip)
         old_slices = old.slices()
         fresh = np.ones(new.size, bool)
         new_linears = [m for m in net.net if isinstance(m, nn.Linear)]
@@ -110,7 +132,8 @@ class StudentMLP(nn.Module):
     @classmethod
     def from_onnx(cls, path) -> StudentMLP:
         """The module of a student ONNX file that `export_student` wrote (its weights and
-        normalisation, hidden widths from its training metadata), to train on from there.
+        normalisation; hidden widths and input clip from its training metadata), to train on
+        from there.
 
         Raises:
             CheckpointError: Not a student file, or its weights do not fit its widths.
@@ -125,7 +148,7 @@ class StudentMLP(nn.Module):
         weights = {t.name: torch.from_numpy(numpy_helper.to_array(t).copy())
                    for t in onnx.load(str(path)).graph.initializer}
         net = cls(int(weights["obs_mean"].shape[0]) if "obs_mean" in weights else 197, 29,
-                  tuple(training.get("hidden", ())))
+                  tuple(training.get("hidden", ())), training.get("input_clip"))
         try:
             net.load_state_dict(weights)
         except RuntimeError as exc:

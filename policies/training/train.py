@@ -81,7 +81,7 @@ def _training_entry(cfg: TrainCfg, setup: TrainingSetup, split, iterations: int,
         "held_out": {"clips": [c.name for c in split.held_out],
                      "clips_missing": list(split.missing)},
         "iterations": iterations, "samples": samples, "beta_decay": cfg.beta_decay,
-        "hidden": hidden, "init": None if init is None else str(init),
+        "hidden": hidden, "input_clip": cfg.input_clip, "init": None if init is None else str(init),
         "observation": cfg.observation,
         "gait_command": expert_command_settings(cfg),
         "randomisation": dataclasses.asdict(cfg.randomisation),
@@ -122,8 +122,10 @@ def train_student(cfg: TrainCfg, progress: bool = True) -> dict:
         init_layout = load_checkpoint(init, setup.joint_names).layout
         if init_layout.name != layout.name:
             net, fresh_inputs = net.on_layout(init_layout, layout)
+        net.input_clip = cfg.input_clip
     else:
-        net = StudentMLP(meta.observation["size"], len(setup.joint_names), cfg.hidden)
+        net = StudentMLP(meta.observation["size"], len(setup.joint_names), cfg.hidden,
+                         cfg.input_clip)
     hidden = [m.out_features for m in net.net if isinstance(m, torch.nn.Linear)][:-1]
     optimiser = torch.optim.Adam(net.parameters(), lr=cfg.learning_rate)
     episodes = Episodes(cfg, setup)
@@ -161,6 +163,8 @@ def train_student(cfg: TrainCfg, progress: bool = True) -> dict:
                     net.set_normalisation(obs)
                 elif fresh_inputs is not None:
                     net.set_normalisation(obs, fresh_inputs)
+                else:  # the init's statistics may predate the data (clips) it now trains on
+                    net.renormalise(obs)
                 initial_error = action_error(net, obs, labels)
             on_policy = action_error(net, obs, labels)
             data.add(obs, labels, i)

@@ -174,6 +174,43 @@ def test_a_student_carried_onto_the_velocity_layout_acts_as_before(student_file)
         widened.on_layout(new, old)
 
 
+def test_renormalising_keeps_the_actions_and_takes_the_new_datas_statistics(student_file):
+    _, net = student_file
+    net = StudentMLP.from_onnx(student_file[0])  # a copy: the fixture's module stays as it is
+    rng = np.random.default_rng(4)
+    obs = rng.normal(0.0, 1.0, (20, 197)).astype(np.float32)
+    before = net(torch.from_numpy(obs)).detach().numpy()
+    data = rng.normal(2.0, 3.0, (500, 197))
+    net.renormalise(data)
+    # The new statistics are numpy's of the data (deviations floored as set_normalisation's).
+    np.testing.assert_allclose(net.obs_mean.numpy(), data.mean(axis=0), rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(net.obs_std.numpy(), data.std(axis=0), rtol=1e-5)
+    np.testing.assert_allclose(net(torch.from_numpy(obs)).detach().numpy(), before,
+                               rtol=1e-4, atol=1e-5)
+
+
+def test_clipped_inputs_act_alike_beyond_the_clip_in_torch_and_in_the_onnx_file(setup,
+                                                                                tmp_path):
+    torch.manual_seed(1)
+    net = StudentMLP(197, 29, (16,), input_clip=3.0)  # mean 0, deviation 1: inputs are z
+    with pytest.raises(ValueError, match="input_clip"):
+        StudentMLP(197, 29, (16,), input_clip=0.0)
+    meta = student_metadata(setup.joint_names, setup.default_pose, setup.action_scale,
+                            setup.kp, setup.kd, setup.policy_rate_hz)
+    path = export_student(net, tmp_path / "clipped.onnx", meta,
+                          {"hidden": [16], "input_clip": 3.0})
+    loaded = load_checkpoint(path, setup.joint_names)
+    obs = np.zeros(197, np.float32)
+    far, at_clip, inside = obs.copy(), obs.copy(), obs.copy()
+    far[5], at_clip[5], inside[5] = 50.0, 3.0, 2.0
+    for act in (net.act, loaded.run, StudentMLP.from_onnx(path).act):
+        np.testing.assert_allclose(act(far), act(at_clip), atol=1e-6)
+        assert np.abs(act(inside) - act(at_clip)).max() > 1e-4  # below the clip it still reads
+    assert StudentMLP.from_onnx(path).input_clip == 3.0
+    with pytest.raises(ValueError, match="input_clip"):
+        quick_cfg(input_clip=-1.0)
+
+
 def _episode(setup, student, motion, seconds, beta, horizon_s, records=None):
     cfg = quick_cfg(horizon_s=horizon_s, episode_s=seconds, randomisation=NO_RANDOMISATION)
     return Episodes(cfg, setup).run(MotionSource(motion, "synthetic"), student, beta,
