@@ -16,7 +16,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from controller.engage import minimum_jerk, slerp
 from controller.quaternion import quat_from_yaw, quat_mul, quat_to_matrix
 
 __all__ = ["ClipVariant", "VariantDraw", "draw_variant"]
@@ -67,38 +66,35 @@ class ClipVariant:
     """An operator (`tracker_poses(t)` in the world frame) playing `clip` as `draw` says.
 
     Args:
-        clip: A `server.bench.floor_bench.ClipOperator` (ping-pong or not).
+        clip: A `server.bench.floor_bench.ClipOperator` (ping-pong or not) started at
+            `draw.start_s` (`start_at`: it holds the calibration pose, then moves into that
+            frame).
         draw: The variant.
 
     Attributes:
         duration_s: One pass of the captured motion at this speed, with the lead-in [s].
         ping_pong: The clip's own (whether it plays on after its last frame).
+
+    Raises:
+        ValueError: The clip starts elsewhere than `draw.start_s`.
     """
 
     def __init__(self, clip, draw: VariantDraw) -> None:
+        if clip.start_s != draw.start_s:
+            raise ValueError(f"the clip starts at {clip.start_s} s, the variant at "
+                             f"{draw.start_s} s")
         self.clip, self.draw = clip, draw
         self.ping_pong = bool(clip.ping_pong)
         start = clip.motion_start_s
-        motion_s = clip.duration_s - start
-        if draw.start_s >= motion_s:
-            raise ValueError(f"start_s {draw.start_s} s is past the clip's {motion_s:.2f} s")
-        self.duration_s = start + (motion_s - draw.start_s) / draw.time_scale
+        self.duration_s = start + (clip.duration_s - start) / draw.time_scale
         self._turn = quat_from_yaw(draw.yaw_rad)
         self._rotation = quat_to_matrix(self._turn)
 
     def _clip_poses(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         """The clip's poses at variant time `t`, before mirroring, scaling and turning."""
-        clip, start = self.clip, self.clip.motion_start_s
-        if t >= start:
-            clip_t = start + self.draw.start_s + (t - start) * self.draw.time_scale
-            return clip.tracker_poses(clip_t)
-        if t < clip.hold_s or self.draw.start_s == 0.0:
-            return clip.tracker_poses(t)
-        # The move from the calibration pose into the later first frame, as the clip moves
-        # into its own first frame.
-        s = float(minimum_jerk((t - clip.hold_s) / (start - clip.hold_s)))
-        (p0, q0), (p1, q1) = clip.tracker_poses(0.0), clip.tracker_poses(start + self.draw.start_s)
-        return (1 - s) * p0 + s * p1, slerp(q0, q1, s)
+        start = self.clip.motion_start_s
+        return self.clip.tracker_poses(t if t < start else
+                                       start + (t - start) * self.draw.time_scale)
 
     def tracker_poses(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         positions, quats = self._clip_poses(t)

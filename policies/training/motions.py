@@ -53,7 +53,9 @@ class MotionSource:
             if rng is None:
                 return ClipOperator(self.path)
             clip = ClipOperator(self.path, ping_pong=True)
-            return ClipVariant(clip, draw_variant(rng, clip.duration_s - clip.motion_start_s))
+            draw = draw_variant(rng, clip.captured_s)
+            clip.start_at(draw.start_s)
+            return ClipVariant(clip, draw)
         return synthetic_operator(self.name, rng, body_height_m)
 
     def duration_s(self, operator, episode_s: float) -> float:

@@ -71,14 +71,22 @@ _HOLD_S, _MOVE_S = 3.0, 1.5
 class ClipOperator:
     """An OMOMO clip as an operator: `tracker_poses(t)` of the six links, like the synthetic one.
 
+    The calibration pose (built from the first frame) is held until `hold_s`, then the links
+    move into the frame at `start_s` by `motion_start_s`, from where the captured motion plays.
+
     Args:
         path: The clip's .pt file (data/clips/, fetched by docs/scripts/clip_through_bridge.py).
         ping_pong: After its last frame the clip plays backwards to its first, then forwards
             again, for as long as it is asked (a long run on a short clip, with no jump);
             otherwise it holds its last frame.
+        start_s: Where in the captured motion playing begins [s of clip time] (a training
+            variant meets a later part of the motion straight after calibrating).
+
+    Raises:
+        ValueError: `start_s` outside the captured motion.
     """
 
-    def __init__(self, path: Path, ping_pong: bool = False) -> None:
+    def __init__(self, path: Path, ping_pong: bool = False, start_s: float = 0.0) -> None:
         import torch
 
         data = torch.load(path, weights_only=True).detach().numpy().astype(float)
@@ -89,7 +97,22 @@ class ClipOperator:
         self.ping_pong = ping_pong
         self.hold_s = _HOLD_S  # the calibration pose is held until here [s], then blended
         self.motion_start_s = _HOLD_S + _MOVE_S  # the captured motion plays from here [s]
-        self.duration_s = self.motion_start_s + (len(positions) - 1) / _FPS
+        self.captured_s = (len(positions) - 1) / _FPS  # the captured motion's length [s]
+        self.start_at(start_s)
+
+    def start_at(self, start_s: float) -> None:
+        """Play from `start_s` [s of clip time] on (see the class); sets `duration_s`, one pass
+        with the lead-in [s].
+
+        Raises:
+            ValueError: `start_s` outside the captured motion (nothing changes).
+        """
+        if not 0.0 <= start_s < self.captured_s:
+            raise ValueError(f"start_s {start_s} s is past the clip's {self.captured_s:.2f} s "
+                             "of captured motion")
+        self.start_s = float(start_s)
+        self.duration_s = self.motion_start_s + self.captured_s - self.start_s
+        self._start_frame = self._frame(self.start_s * _FPS)
 
     @staticmethod
     def _calibration_pose(frame: np.ndarray) -> np.ndarray:
@@ -105,14 +128,9 @@ class ClipOperator:
             six[k, 2] = height
         return six
 
-    def tracker_poses(self, t: float) -> tuple[np.ndarray, np.ndarray]:
-        if t < _HOLD_S:
-            return self._pose, self._q[0]
-        if t < _HOLD_S + _MOVE_S:
-            s = float(minimum_jerk((t - _HOLD_S) / _MOVE_S))
-            return (1 - s) * self._pose + s * self._p[0], self._q[0]
+    def _frame(self, x: float) -> tuple[np.ndarray, np.ndarray]:
+        """The captured poses at fractional frame `x`, interpolated."""
         last = len(self._p) - 1
-        x = (t - _HOLD_S - _MOVE_S) * _FPS
         if self.ping_pong:
             x = float(np.fmod(x, 2.0 * last))
             x = 2.0 * last - x if x > last else x
@@ -120,6 +138,15 @@ class ClipOperator:
         k = min(int(x), last - 1)
         f = x - k
         return (1 - f) * self._p[k] + f * self._p[k + 1], slerp(self._q[k], self._q[k + 1], f)
+
+    def tracker_poses(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        if t < _HOLD_S:
+            return self._pose, self._q[0]
+        if t < self.motion_start_s:
+            s = float(minimum_jerk((t - _HOLD_S) / _MOVE_S))
+            p, q = self._start_frame
+            return (1 - s) * self._pose + s * p, slerp(self._q[0], q, s)
+        return self._frame((self.start_s + t - self.motion_start_s) * _FPS)
 
 
 # ------------------------------------------------------------------ one run

@@ -102,21 +102,27 @@ def test_a_turned_scaled_faster_variant_is_the_clip_at_its_own_time_rotated_and_
 
 def test_a_later_start_holds_the_calibration_pose_then_blends_into_the_later_frame(tmp_path):
     clip = ClipOperator(_clip_file(tmp_path))
-    variant = ClipVariant(clip, VariantDraw(start_s=0.8))
+    later = ClipOperator(_clip_file(tmp_path), start_s=0.8)
+    variant = ClipVariant(later, VariantDraw(start_s=0.8))
     start, hold = clip.motion_start_s, clip.hold_s
     for t in (0.5, hold - 0.01):  # the calibration pose, as the clip holds it
         np.testing.assert_allclose(variant.tracker_poses(t)[0], clip.tracker_poses(t)[0])
+        np.testing.assert_allclose(variant.tracker_poses(t)[1], clip.tracker_poses(t)[1])
     for t in (start, start + 0.6):  # then the clip 0.8 s later than it plays itself
-        np.testing.assert_allclose(variant.tracker_poses(t)[0],
-                                   clip.tracker_poses(t + 0.8)[0], atol=1e-9)
-    # The blend is continuous at both ends and passes between the two poses.
-    just_after, just_before = variant.tracker_poses(hold + 1e-4)[0], variant.tracker_poses(
-        start - 1e-4)[0]
-    np.testing.assert_allclose(just_after, clip.tracker_poses(0.0)[0], atol=1e-3)
-    np.testing.assert_allclose(just_before, clip.tracker_poses(start + 0.8)[0], atol=1e-3)
+        for got, want in zip(variant.tracker_poses(t), clip.tracker_poses(t + 0.8),
+                             strict=True):
+            np.testing.assert_allclose(got, want, atol=1e-9)
+    # The blend is continuous at both ends, positions and orientations.
+    for got, want in ((variant.tracker_poses(hold + 1e-4), clip.tracker_poses(0.0)),
+                      (variant.tracker_poses(start - 1e-4), clip.tracker_poses(start + 0.8))):
+        np.testing.assert_allclose(got[0], want[0], atol=1e-3)
+        np.testing.assert_allclose(np.abs(np.sum(got[1] * want[1], axis=-1)), 1.0, atol=1e-4)
     assert variant.duration_s == pytest.approx(clip.duration_s - 0.8)
     with pytest.raises(ValueError, match="past the clip"):
-        ClipVariant(clip, VariantDraw(start_s=clip.duration_s))
+        later.start_at(clip.captured_s)
+    assert later.start_s == 0.8  # refused: nothing changed
+    with pytest.raises(ValueError, match="starts at"):
+        ClipVariant(clip, VariantDraw(start_s=0.8))
 
 
 def test_training_plays_clip_variants_for_an_episode_and_evaluation_the_clip_once(tmp_path):
