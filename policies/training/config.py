@@ -39,6 +39,11 @@ class RandomisationCfg:
         stream_delay_max_s: Each operator message arrives late by up to this (uniform, in
             order) [s]: the frame the loop sees at a tick is older by a varying amount.
         body_height_m: Range of the synthetic operator's stature [m].
+        reference_wobble: Scale of the roll and pitch given to the synthetic operator's pelvis,
+            torso and feet (`policies.training.reference_wobble.draw_wobble`: at 1, up to
+            0.12 rad on the trunk, 0.2 rad roll and 0.5 rad pitch on the feet, 0.3-2 Hz); a
+            person has them, the synthetic operator does not, and the expert reads none of them
+            (0: none).
     """
 
     mass_scale: float = 0.05
@@ -51,8 +56,12 @@ class RandomisationCfg:
     disturbance_tau_s: float = 0.2
     stream_delay_max_s: float = 0.03
     body_height_m: tuple[float, float] = (1.55, 1.90)
+    reference_wobble: float = 0.0
 
     def __post_init__(self) -> None:
+        if not 0.0 <= self.reference_wobble <= 1.6:
+            raise ValueError(f"reference_wobble must be within [0, 1.6], got "
+                             f"{self.reference_wobble}")
         for name in ("mass_scale", "friction_scale"):
             if not 0.0 <= getattr(self, name) < 1.0:
                 raise ValueError(f"{name} must be within [0, 1), got {getattr(self, name)}")

@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from policies.training.clip_variants import ClipVariant, draw_variant
+from policies.training.reference_wobble import ReferenceWobble, draw_wobble
 from server.operators.synthetic_operator import MOTIONS, HumanBody, MotionCfg, SyntheticOperator
 
 __all__ = ["ClipSplit", "MotionSource", "split_clips", "synthetic_operator"]
@@ -43,9 +44,11 @@ class MotionSource:
     kind: str
     path: Path | None = None
 
-    def operator(self, rng: np.random.Generator | None, body_height_m=(1.55, 1.90)):
+    def operator(self, rng: np.random.Generator | None, body_height_m=(1.55, 1.90),
+                 wobble: float = 0.0):
         """An operator for one episode; `rng` None plays the motion's defaults (evaluation: a
-        clip as captured, once), else one drawn from it (a clip: a `ClipVariant`)."""
+        clip as captured, once), else one drawn from it (a clip: a `ClipVariant`; a synthetic
+        motion with `wobble` > 0: a `ReferenceWobble` of that scale)."""
         if self.kind == "clip":
             from server.bench.floor_bench import ClipOperator
 
@@ -56,7 +59,10 @@ class MotionSource:
             draw = draw_variant(rng, clip.captured_s)
             clip.start_at(draw.start_s)
             return ClipVariant(clip, draw)
-        return synthetic_operator(self.name, rng, body_height_m)
+        operator = synthetic_operator(self.name, rng, body_height_m)
+        if rng is None or wobble <= 0.0:
+            return operator
+        return ReferenceWobble(operator, draw_wobble(rng, wobble))
 
     def duration_s(self, operator, episode_s: float) -> float:
         """How long an episode of it lasts [s]: `episode_s`; a clip played once its own

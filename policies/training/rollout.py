@@ -176,7 +176,8 @@ class Episodes:
         from server.operators.streams import SyntheticStream
 
         cfg, dr = self.cfg, self.cfg.randomisation
-        operator = source.operator(rng if randomise else None, dr.body_height_m)
+        operator = source.operator(rng if randomise else None, dr.body_height_m,
+                                   dr.reference_wobble)
         duration = source.duration_s(operator, cfg.episode_s)
         stream: SyntheticStream | DelayedStream = SyntheticStream(operator, source="synthetic",
                                                                   rate_hz=STREAM_HZ)

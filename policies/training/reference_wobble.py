@@ -1,0 +1,103 @@
+"""Roll and pitch a person has and the synthetic operator lacks: the reference's trunk and feet.
+
+The synthetic operator's pelvis, torso and feet only ever turn about the vertical; a person's
+feet pitch heel to toe with every step and roll on uneven weight, the pelvis and chest sway.
+The `loco-ik` expert reads none of that (the locomotion net steps by its own clock, the IK
+follows the hands), so its labels do not depend on it; a student that has only seen it
+constant reads a new person's as a large, meaningful input. `ReferenceWobble` rotates those
+four links of a synthetic operator by smooth, independent roll and pitch oscillations about
+the operator's heading axes, so the student learns that they carry nothing. Positions and the
+hands are the motion's own; the wobble fades in after the calibration pose (which the
+mapping calibrates on).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from controller.engage import minimum_jerk
+from controller.quaternion import quat_conjugate, quat_from_axis_angle, quat_mul
+
+__all__ = ["WobbleDraw", "ReferenceWobble", "draw_wobble"]
+
+#: Rows of a tracker frame that wobble: pelvis, torso, left foot, right foot.
+WOBBLING = (0, 1, 4, 5)
+
+
+@dataclass(frozen=True)
+class WobbleDraw:
+    """Attributes:
+    roll_rad: (4,) amplitude of each wobbling link's roll about the heading's forward axis.
+    pitch_rad: (4,) amplitude of its pitch about the heading's left axis.
+    frequency_hz: (4,) frequency of each link's oscillation [Hz].
+    phase_rad: (4, 2) phases of roll and pitch.
+    fade_s: Time to fade the wobble in after the calibration hold and blend [s].
+    """
+
+    roll_rad: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0)
+    pitch_rad: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0)
+    frequency_hz: tuple[float, ...] = (1.0, 1.0, 1.0, 1.0)
+    phase_rad: tuple[tuple[float, float], ...] = ((0.0, 0.0),) * 4
+    fade_s: float = 1.0
+
+    def __post_init__(self) -> None:
+        if not (len(self.roll_rad) == len(self.pitch_rad) == len(self.frequency_hz)
+                == len(self.phase_rad) == len(WOBBLING)):
+            raise ValueError(f"a wobble names {len(WOBBLING)} links: pelvis, torso, feet")
+        if max(map(abs, (*self.roll_rad, *self.pitch_rad))) > 0.8:
+            raise ValueError("wobble amplitudes must be within 0.8 rad")
+        if min(self.frequency_hz) <= 0.0 or self.fade_s <= 0.0:
+            raise ValueError("frequency_hz and fade_s must be positive")
+
+
+def draw_wobble(rng: np.random.Generator, scale: float = 1.0) -> WobbleDraw:
+    """A wobble: trunk (pelvis, torso) roll and pitch up to 0.12 rad, feet up to 0.2 rad roll and
+    0.5 rad pitch, each amplitude uniform from zero, at 0.3-2 Hz; `scale` multiplies them."""
+    trunk, feet_roll, feet_pitch = 0.12 * scale, 0.2 * scale, 0.5 * scale
+    return WobbleDraw(
+        roll_rad=tuple(float(v) for v in rng.uniform(0, 1, 4) * [trunk, trunk, feet_roll,
+                                                                 feet_roll]),
+        pitch_rad=tuple(float(v) for v in rng.uniform(0, 1, 4) * [trunk, trunk, feet_pitch,
+                                                                  feet_pitch]),
+        frequency_hz=tuple(float(v) for v in rng.uniform(0.3, 2.0, 4)),
+        phase_rad=tuple((float(a), float(b)) for a, b in rng.uniform(0, 2 * math.pi, (4, 2))))
+
+
+class ReferenceWobble:
+    """A synthetic operator (`tracker_poses`, `body`, `motion`) whose trunk and feet wobble.
+
+    `tracker_poses(t)` returns positions (7, 3) [m] and quats (7, 4) (w, x, y, z) in the world
+    frame; rows `WOBBLING` are turned by R_h R_w R_h^T, R_h the operator's heading (the pelvis
+    segment's yaw) and R_w the roll (about x) then pitch (about y) of the draw at `t`.
+    """
+
+    def __init__(self, operator, draw: WobbleDraw) -> None:
+        self.operator, self.draw = operator, draw
+        self.body, self.motion = operator.body, operator.motion
+
+    def angles(self, t: float) -> np.ndarray:
+        """(4, 2) roll and pitch of the wobbling links at time `t` [rad]."""
+        d, m = self.draw, self.motion
+        fade = float(minimum_jerk((t - m.calibration_s - m.blend_s) / d.fade_s))
+        w = 2.0 * math.pi * np.asarray(d.frequency_hz)[:, None] * t + np.asarray(d.phase_rad)
+        return fade * np.stack([d.roll_rad, d.pitch_rad], axis=1) * np.sin(w)
+
+    def tracker_poses(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        positions, segments = self.operator.body_poses(t)
+        quats = quat_mul(segments, self.body.mounts)  # what the trackers report, as the operator
+        heading = segments[0] * [1.0, 0.0, 0.0, 1.0]  # the pelvis segment is pure yaw
+        heading /= np.linalg.norm(heading)
+        angles = self.angles(t)
+        roll = quat_from_axis_angle(np.array([1.0, 0.0, 0.0]), angles[:, 0])
+        pitch = quat_from_axis_angle(np.array([0.0, 1.0, 0.0]), angles[:, 1])
+        local = quat_mul(roll, pitch)
+        turn = quat_mul(quat_mul(heading, local), quat_conjugate(heading))
+        quats[list(WOBBLING)] = quat_mul(turn, quats[list(WOBBLING)])
+        return positions, quats
+
+    def link_poses(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        positions, quats = self.tracker_poses(t)
+        return positions[:6], quats[:6]

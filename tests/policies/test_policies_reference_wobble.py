@@ -1,0 +1,69 @@
+"""The reference wobble of training (policies/training/reference_wobble.py).
+
+Expected values come from elsewhere than the wobble's own code: the operator's facing from
+where its hands are (arms straight forward in `turn`), the angle from the draw's formula, the
+rest from the operator played as it is.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from controller.quaternion import quat_conjugate, quat_mul, quat_to_axis_angle
+from policies.training.config import RandomisationCfg
+from policies.training.motions import MotionSource
+from policies.training.reference_wobble import ReferenceWobble, WobbleDraw, draw_wobble
+from server.operators.synthetic_operator import MotionCfg, SyntheticOperator
+
+
+def _turn(wobbled: np.ndarray, plain: np.ndarray) -> tuple[np.ndarray, float]:
+    """Axis and signed angle of the world-frame rotation taking `plain` to `wobbled`."""
+    axis, angle = quat_to_axis_angle(quat_mul(wobbled, quat_conjugate(plain)))
+    return np.asarray(axis), float(angle)
+
+
+def test_the_pelvis_rolls_about_the_facing_and_a_foot_pitches_about_the_left_axis():
+    operator = SyntheticOperator(motion=MotionCfg(motion="turn", yaw_rate=0.5, start_yaw=0.4))
+    draw = WobbleDraw(roll_rad=(0.1, 0.0, 0.0, 0.0), pitch_rad=(0.0, 0.0, 0.3, 0.0),
+                      frequency_hz=(0.7, 1.0, 1.3, 1.0),
+                      phase_rad=((0.2, 0.0), (0.0, 0.0), (0.0, 0.5), (0.0, 0.0)))
+    wobbled = ReferenceWobble(operator, draw)
+    calm = operator.motion.calibration_s + operator.motion.blend_s
+    for t in (0.5, calm - 0.01):  # calibration and blend: the operator's own poses
+        for got, want in zip(wobbled.tracker_poses(t), operator.tracker_poses(t), strict=True):
+            np.testing.assert_allclose(got, want, atol=1e-12)
+    for t in (calm + 2.0, calm + 5.3):  # faded in, the operator turned by then
+        (p, q), (p0, q0) = wobbled.tracker_poses(t), operator.tracker_poses(t)
+        np.testing.assert_array_equal(p, p0)
+        np.testing.assert_allclose(q[[1, 2, 3, 5, 6]], q0[[1, 2, 3, 5, 6]], atol=1e-12)
+        forward = 0.5 * (p0[2] + p0[3]) - p0[0]  # the hands are ahead of the pelvis
+        forward = np.array([forward[0], forward[1], 0.0]) / math.hypot(*forward[:2])
+        left = np.cross([0.0, 0.0, 1.0], forward)
+        axis, angle = _turn(q[0], q0[0])
+        expected = 0.1 * math.sin(2 * math.pi * 0.7 * t + 0.2)
+        assert abs(np.dot(axis, forward)) == pytest.approx(1.0, abs=1e-6)
+        assert angle * np.dot(axis, forward) == pytest.approx(expected, abs=1e-6)
+        axis, angle = _turn(q[4], q0[4])
+        expected = 0.3 * math.sin(2 * math.pi * 1.3 * t + 0.5)
+        assert angle * np.dot(axis, left) == pytest.approx(expected, abs=1e-6)
+
+
+def test_training_wobbles_synthetic_episodes_and_bad_settings_are_refused():
+    rng = np.random.default_rng(0)
+    source = MotionSource("walk", "synthetic")
+    assert isinstance(source.operator(rng, wobble=1.0), ReferenceWobble)
+    assert isinstance(source.operator(rng, wobble=0.0), SyntheticOperator)
+    assert isinstance(source.operator(None, wobble=1.0), SyntheticOperator)  # evaluation
+    draws = [draw_wobble(rng, 1.5) for _ in range(200)]
+    feet_pitch = np.array([d.pitch_rad[2:] for d in draws])
+    trunk = np.array([d.roll_rad[:2] + d.pitch_rad[:2] for d in draws])
+    assert feet_pitch.max() <= 0.75 and feet_pitch.max() > 0.6 and trunk.max() <= 0.18
+    with pytest.raises(ValueError, match="0.8 rad"):
+        WobbleDraw(roll_rad=(1.0, 0.0, 0.0, 0.0))
+    with pytest.raises(ValueError, match="4 links"):
+        WobbleDraw(roll_rad=(0.0,))
+    with pytest.raises(ValueError, match="reference_wobble"):
+        RandomisationCfg(reference_wobble=2.0)
