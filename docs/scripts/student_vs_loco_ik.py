@@ -8,10 +8,13 @@ exactly as training evaluates (`policies.training.rollout.make_loop`: dt_sim 5 m
 pelvis stayed above 0.6 m, its lowest height, pelvis E_pos, hands E_l_pos and E_l_rot (means
 over the teleoperated ticks), and the policy stage's p50 / p99 [ms]. `loco-ik-before` is
 `loco-ik` with its command clips and yaw gain as they were before issue 17 (`LOCO_IK_BEFORE`).
+`--wobble S` plays the synthetic motions with the training's reference wobble of scale S
+(`policies.training.reference_wobble`: the pelvis, torso and feet roll and pitch as a person's
+do), drawn from `--wobble-seed` plus the motion's index, the same for every policy.
 
     python docs/scripts/student_vs_loco_ik.py [--student FILE] [--seconds 30] \
         [--motions walk pace] [--clips sub10_largebox_049] \
-        [--policies student loco-ik loco-ik-before] [--json OUT]
+        [--policies student loco-ik loco-ik-before] [--wobble 1.5] [--json OUT]
 """
 
 from __future__ import annotations
@@ -26,6 +29,7 @@ import numpy as np
 
 from controller import tracking_errors
 from policies.training.config import TrainCfg
+from policies.training.reference_wobble import ReferenceWobble, draw_wobble
 from policies.training.rollout import STREAM_HZ, make_loop
 from server.bench.floor_bench import ClipOperator
 from server.operators.streams import SyntheticStream
@@ -36,12 +40,17 @@ from server.operators.synthetic_operator import MOTIONS, MotionCfg, SyntheticOpe
 LOCO_IK_BEFORE = {"max_forward_mps": 0.8, "max_yaw_rate": 1.0, "yaw_gain": 1.0}
 
 
-def run(policy: str, motion: str, seconds: float, cfg: TrainCfg) -> dict:
+def run(policy: str, motion: str, seconds: float, cfg: TrainCfg, wobble: float = 0.0,
+        wobble_seed: int = 0) -> dict:
     before = policy == "loco-ik-before"
     if before:
         policy = "loco-ik"
+    operator: object
     if motion in MOTIONS:
         operator = SyntheticOperator(motion=MotionCfg(motion=motion))
+        if wobble > 0.0:
+            rng = np.random.default_rng(wobble_seed + MOTIONS.index(motion))
+            operator = ReferenceWobble(operator, draw_wobble(rng, wobble))
     else:  # a clip: data/clips/<name>.pt
         operator = ClipOperator(Path(cfg.clip_dir) / f"{motion}.pt", ping_pong=True)
     loop = make_loop(cfg, SyntheticStream(operator, source="synthetic", rate_hz=STREAM_HZ),
@@ -62,6 +71,7 @@ def run(policy: str, motion: str, seconds: float, cfg: TrainCfg) -> dict:
            "simulated_s": round(loop.ticks * loop.cfg.policy_period_s, 2),
            "pelvis_min_m": round(float(loop.pelvis_height_min_m), 3),
            "stayed_up": bool(loop.pelvis_height_min_m > 0.6 and loop.policy_errors == 0),
+           "wobble": wobble if motion in MOTIONS else 0.0,
            "wall_s": round(wall, 1)}
     if tracked:
         p, q, tp, tq = (np.array([getattr(r, k) for r in tracked]) for k in (
@@ -89,6 +99,9 @@ def main() -> int:
                         help="OMOMO clips in data/clips/ (docs/scripts/clip_through_bridge.py)")
     parser.add_argument("--policies", nargs="+", default=["student", "loco-ik"],
                         choices=["student", "loco-ik", "loco-ik-before"])
+    parser.add_argument("--wobble", type=float, default=0.0,
+                        help="reference wobble scale on the synthetic motions (0: none)")
+    parser.add_argument("--wobble-seed", type=int, default=0)
     parser.add_argument("--json", default="-")
     args = parser.parse_args()
     cfg = TrainCfg()
@@ -101,7 +114,7 @@ def main() -> int:
     rows = []
     for motion in [*args.motions, *args.clips]:
         for policy in policies:
-            rows.append(run(policy, motion, args.seconds, cfg))
+            rows.append(run(policy, motion, args.seconds, cfg, args.wobble, args.wobble_seed))
             print(json.dumps(rows[-1]), file=sys.stderr, flush=True)
     text = json.dumps({"script": "docs/scripts/student_vs_loco_ik.py", "seconds": args.seconds,
                        "student": args.student or "policies/checkpoints/student.onnx",

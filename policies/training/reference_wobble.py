@@ -34,6 +34,10 @@ class WobbleDraw:
     pitch_rad: (4,) amplitude of its pitch about the heading's left axis.
     frequency_hz: (4,) frequency of each link's oscillation [Hz].
     phase_rad: (4, 2) phases of roll and pitch.
+    bend_rad: How far the torso bends forward at most, on top (a person reaching down to a box:
+        the held-out clip's torso pitches tens of training deviations out); the pelvis bends a
+        third as far. It rises and falls as (1 - cos) / 2 at `bend_hz`.
+    bend_hz: Frequency of the bend [Hz].
     fade_s: Time to fade the wobble in after the calibration hold and blend [s].
     """
 
@@ -41,6 +45,8 @@ class WobbleDraw:
     pitch_rad: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0)
     frequency_hz: tuple[float, ...] = (1.0, 1.0, 1.0, 1.0)
     phase_rad: tuple[tuple[float, float], ...] = ((0.0, 0.0),) * 4
+    bend_rad: float = 0.0
+    bend_hz: float = 0.2
     fade_s: float = 1.0
 
     def __post_init__(self) -> None:
@@ -49,21 +55,26 @@ class WobbleDraw:
             raise ValueError(f"a wobble names {len(WOBBLING)} links: pelvis, torso, feet")
         if max(map(abs, (*self.roll_rad, *self.pitch_rad))) > 0.8:
             raise ValueError("wobble amplitudes must be within 0.8 rad")
-        if min(self.frequency_hz) <= 0.0 or self.fade_s <= 0.0:
-            raise ValueError("frequency_hz and fade_s must be positive")
+        if not 0.0 <= self.bend_rad <= 1.2:
+            raise ValueError(f"bend_rad must be within [0, 1.2] rad, got {self.bend_rad}")
+        if min(self.frequency_hz) <= 0.0 or self.fade_s <= 0.0 or self.bend_hz <= 0.0:
+            raise ValueError("frequency_hz, bend_hz and fade_s must be positive")
 
 
 def draw_wobble(rng: np.random.Generator, scale: float = 1.0) -> WobbleDraw:
     """A wobble: trunk (pelvis, torso) roll and pitch up to 0.12 rad, feet up to 0.2 rad roll and
-    0.5 rad pitch, each amplitude uniform from zero, at 0.3-2 Hz; `scale` multiplies them."""
+    0.5 rad pitch, each amplitude uniform from zero, at 0.3-2 Hz; half of the time a bend of the
+    torso up to 0.7 rad at 0.1-0.4 Hz; `scale` multiplies the amplitudes."""
     trunk, feet_roll, feet_pitch = 0.12 * scale, 0.2 * scale, 0.5 * scale
+    bend = float(rng.uniform(0.0, 0.7 * scale)) if rng.random() < 0.5 else 0.0
     return WobbleDraw(
         roll_rad=tuple(float(v) for v in rng.uniform(0, 1, 4) * [trunk, trunk, feet_roll,
                                                                  feet_roll]),
         pitch_rad=tuple(float(v) for v in rng.uniform(0, 1, 4) * [trunk, trunk, feet_pitch,
                                                                   feet_pitch]),
         frequency_hz=tuple(float(v) for v in rng.uniform(0.3, 2.0, 4)),
-        phase_rad=tuple((float(a), float(b)) for a, b in rng.uniform(0, 2 * math.pi, (4, 2))))
+        phase_rad=tuple((float(a), float(b)) for a, b in rng.uniform(0, 2 * math.pi, (4, 2))),
+        bend_rad=bend, bend_hz=float(rng.uniform(0.1, 0.4)))
 
 
 class ReferenceWobble:
@@ -83,7 +94,10 @@ class ReferenceWobble:
         d, m = self.draw, self.motion
         fade = float(minimum_jerk((t - m.calibration_s - m.blend_s) / d.fade_s))
         w = 2.0 * math.pi * np.asarray(d.frequency_hz)[:, None] * t + np.asarray(d.phase_rad)
-        return fade * np.stack([d.roll_rad, d.pitch_rad], axis=1) * np.sin(w)
+        angles = np.stack([d.roll_rad, d.pitch_rad], axis=1) * np.sin(w)
+        bend = d.bend_rad * 0.5 * (1.0 - math.cos(2.0 * math.pi * d.bend_hz * t))
+        angles[:2, 1] += (bend / 3.0, bend)  # pelvis, torso: forward is +pitch about y
+        return fade * angles
 
     def tracker_poses(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         positions, segments = self.operator.body_poses(t)

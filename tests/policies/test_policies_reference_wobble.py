@@ -12,7 +12,7 @@ import math
 import numpy as np
 import pytest
 
-from controller.quaternion import quat_conjugate, quat_mul, quat_to_axis_angle
+from controller.quaternion import quat_apply, quat_conjugate, quat_mul, quat_to_axis_angle
 from policies.training.config import RandomisationCfg
 from policies.training.motions import MotionSource
 from policies.training.reference_wobble import ReferenceWobble, WobbleDraw, draw_wobble
@@ -49,6 +49,25 @@ def test_the_pelvis_rolls_about_the_facing_and_a_foot_pitches_about_the_left_axi
         axis, angle = _turn(q[4], q0[4])
         expected = 0.3 * math.sin(2 * math.pi * 1.3 * t + 0.5)
         assert angle * np.dot(axis, left) == pytest.approx(expected, abs=1e-6)
+
+
+def test_a_bend_pitches_the_torso_forward_and_the_pelvis_a_third_as_far():
+    operator = SyntheticOperator(motion=MotionCfg(motion="turn", yaw_rate=0.5, start_yaw=-1.0))
+    wobbled = ReferenceWobble(operator, WobbleDraw(bend_rad=0.6, bend_hz=0.25))
+    t = operator.motion.calibration_s + operator.motion.blend_s + 3.1
+    (_, q), (p0, q0) = wobbled.tracker_poses(t), operator.tracker_poses(t)
+    forward = 0.5 * (p0[2] + p0[3]) - p0[0]
+    forward = np.array([forward[0], forward[1], 0.0]) / math.hypot(*forward[:2])
+    bend = 0.6 * 0.5 * (1.0 - math.cos(2 * math.pi * 0.25 * t))
+    for row, expected in ((1, bend), (0, bend / 3.0)):
+        axis, angle = _turn(q[row], q0[row])
+        assert angle * np.dot(axis, np.cross([0.0, 0.0, 1.0], forward)) == pytest.approx(
+            expected, abs=1e-6)
+        # Forward: the link's own forward axis (the heading's, before the mounting) tips down.
+        segment = quat_mul(q[row], quat_conjugate(operator.body.mounts[row]))
+        assert quat_apply(segment, np.array([1.0, 0.0, 0.0]))[2] < -0.9 * math.sin(expected)
+    with pytest.raises(ValueError, match="bend_rad"):
+        WobbleDraw(bend_rad=1.5)
 
 
 def test_training_wobbles_synthetic_episodes_and_bad_settings_are_refused():
