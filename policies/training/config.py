@@ -43,7 +43,7 @@ class RandomisationCfg:
             torso and feet (`policies.training.reference_wobble.draw_wobble`: at 1, up to
             0.12 rad on the trunk, 0.2 rad roll and 0.5 rad pitch on the feet, 0.3-2 Hz); a
             person has them, the synthetic operator does not, and the expert reads none of them
-            (0: none).
+            (0: none; 1.5, the default, trained the shipped student).
     """
 
     mass_scale: float = 0.05
@@ -56,7 +56,7 @@ class RandomisationCfg:
     disturbance_tau_s: float = 0.2
     stream_delay_max_s: float = 0.03
     body_height_m: tuple[float, float] = (1.55, 1.90)
-    reference_wobble: float = 0.0
+    reference_wobble: float = 1.5
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.reference_wobble <= 1.6:
@@ -112,9 +112,10 @@ class TrainCfg:
         learning_rate: Adam's step size.
         hidden: Hidden layer widths of the MLP.
         input_clip: The MLP clips its normalised inputs to ±this many standard deviations
-            (None: not clipped; `StudentMLP`), so that a term the training data hardly varies
-            (the feet's roll and pitch: flat for the synthetic operator) cannot drive it far
-            outside what it learned when a new person's recording varies it.
+            (None: not clipped; `StudentMLP`; 3, the default, trained the shipped student), so
+            that a term the training data hardly varies (the feet's roll and pitch: flat for the
+            synthetic operator) cannot drive it far outside what it learned when a new
+            person's recording varies it.
         eta: Velocity feedforward ratio the student is trained (and deployed) with.
         omega_n: Natural frequency of the server's arm gains [rad/s].
         timestep: Physics step [s] (the locomotion net was trained on 5 ms).
@@ -159,7 +160,7 @@ class TrainCfg:
     batch_size: int = 512
     learning_rate: float = 1e-3
     hidden: tuple[int, ...] = (512, 256, 128)
-    input_clip: float | None = 5.0
+    input_clip: float | None = 3.0
     eta: float = 0.9
     omega_n: float = 10.0
     timestep: float = 0.005
