@@ -10,11 +10,14 @@ over the teleoperated ticks), and the policy stage's p50 / p99 [ms]. `loco-ik-be
 `loco-ik` with its command clips and yaw gain as they were before issue 17 (`LOCO_IK_BEFORE`).
 `--wobble S` plays the synthetic motions with the training's reference wobble of scale S
 (`policies.training.reference_wobble`: the pelvis, torso and feet roll and pitch as a person's
-do), drawn from `--wobble-seed` plus the motion's index, the same for every policy.
+do; `--twist T` also turns them about the vertical, leans the torso and deepens the pelvis's
+bend, `--swing A` swings the whole operator about the vertical by up to A rad), drawn from
+`--wobble-seed` plus the motion's index, the same for every policy.
 
     python docs/scripts/student_vs_loco_ik.py [--student FILE] [--seconds 30] \
         [--motions walk pace] [--clips sub10_largebox_049] \
-        [--policies student loco-ik loco-ik-before] [--wobble 1.5] [--json OUT]
+        [--policies student loco-ik loco-ik-before] [--wobble 1.5 [--twist 1.5] [--swing 1.2]] \
+        [--json OUT]
 """
 
 from __future__ import annotations
@@ -41,7 +44,7 @@ LOCO_IK_BEFORE = {"max_forward_mps": 0.8, "max_yaw_rate": 1.0, "yaw_gain": 1.0}
 
 
 def run(policy: str, motion: str, seconds: float, cfg: TrainCfg, wobble: float = 0.0,
-        wobble_seed: int = 0) -> dict:
+        wobble_seed: int = 0, twist: float = 0.0, swing: float = 0.0) -> dict:
     before = policy == "loco-ik-before"
     if before:
         policy = "loco-ik"
@@ -50,7 +53,7 @@ def run(policy: str, motion: str, seconds: float, cfg: TrainCfg, wobble: float =
         operator = SyntheticOperator(motion=MotionCfg(motion=motion))
         if wobble > 0.0:
             rng = np.random.default_rng(wobble_seed + MOTIONS.index(motion))
-            operator = ReferenceWobble(operator, draw_wobble(rng, wobble))
+            operator = ReferenceWobble(operator, draw_wobble(rng, wobble, twist, swing))
     else:  # a clip: data/clips/<name>.pt
         operator = ClipOperator(Path(cfg.clip_dir) / f"{motion}.pt", ping_pong=True)
     loop = make_loop(cfg, SyntheticStream(operator, source="synthetic", rate_hz=STREAM_HZ),
@@ -72,6 +75,8 @@ def run(policy: str, motion: str, seconds: float, cfg: TrainCfg, wobble: float =
            "pelvis_min_m": round(float(loop.pelvis_height_min_m), 3),
            "stayed_up": bool(loop.pelvis_height_min_m > 0.6 and loop.policy_errors == 0),
            "wobble": wobble if motion in MOTIONS else 0.0,
+           "twist": twist if motion in MOTIONS and wobble > 0.0 else 0.0,
+           "swing": swing if motion in MOTIONS and wobble > 0.0 else 0.0,
            "wall_s": round(wall, 1)}
     if tracked:
         p, q, tp, tq = (np.array([getattr(r, k) for r in tracked]) for k in (
@@ -102,9 +107,16 @@ def main() -> int:
     parser.add_argument("--wobble", type=float, default=0.0,
                         help="reference wobble scale on the synthetic motions (0: none)")
     parser.add_argument("--wobble-seed", type=int, default=0)
+    parser.add_argument("--twist", type=float, default=0.0,
+                        help="the wobble's twist scale (draw_wobble's twist; needs --wobble)")
+    parser.add_argument("--swing", type=float, default=0.0,
+                        help="the wobble's largest swing [rad] (draw_wobble's swing; "
+                        "needs --wobble)")
     parser.add_argument("--json", default="-")
     args = parser.parse_args()
     cfg = TrainCfg()
+    if (args.twist > 0.0 or args.swing > 0.0) and args.wobble <= 0.0:
+        parser.error("--twist and --swing are part of the wobble: give --wobble too")
     missing = [c for c in args.clips if not (Path(cfg.clip_dir) / f"{c}.pt").is_file()]
     if missing:
         parser.error(f"no clip {', '.join(missing)} in {cfg.clip_dir}/: fetch the clips with "
@@ -114,7 +126,8 @@ def main() -> int:
     rows = []
     for motion in [*args.motions, *args.clips]:
         for policy in policies:
-            rows.append(run(policy, motion, args.seconds, cfg, args.wobble, args.wobble_seed))
+            rows.append(run(policy, motion, args.seconds, cfg, args.wobble, args.wobble_seed,
+                            args.twist, args.swing))
             print(json.dumps(rows[-1]), file=sys.stderr, flush=True)
     text = json.dumps({"script": "docs/scripts/student_vs_loco_ik.py", "seconds": args.seconds,
                        "student": args.student or "policies/checkpoints/student.onnx",

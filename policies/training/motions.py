@@ -45,10 +45,10 @@ class MotionSource:
     path: Path | None = None
 
     def operator(self, rng: np.random.Generator | None, body_height_m=(1.55, 1.90),
-                 wobble: float = 0.0):
+                 wobble: float = 0.0, twist: float = 0.0, swing: float = 0.0):
         """An operator for one episode; `rng` None plays the motion's defaults (evaluation: a
         clip as captured, once), else one drawn from it (a clip: a `ClipVariant`; a synthetic
-        motion with `wobble` > 0: a `ReferenceWobble` of that scale)."""
+        motion with `wobble` > 0: a `ReferenceWobble` of that scale, `twist` and `swing`)."""
         if self.kind == "clip":
             from server.bench.floor_bench import ClipOperator
 
@@ -62,7 +62,7 @@ class MotionSource:
         operator = synthetic_operator(self.name, rng, body_height_m)
         if rng is None or wobble <= 0.0:
             return operator
-        return ReferenceWobble(operator, draw_wobble(rng, wobble))
+        return ReferenceWobble(operator, draw_wobble(rng, wobble, twist, swing))
 
     def duration_s(self, operator, episode_s: float) -> float:
         """How long an episode of it lasts [s]: `episode_s`; a clip played once its own

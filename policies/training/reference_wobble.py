@@ -6,9 +6,16 @@ The `loco-ik` expert reads none of that (the locomotion net steps by its own clo
 follows the hands), so its labels do not depend on it; a student that has only seen it
 constant reads a new person's as a large, meaningful input. `ReferenceWobble` rotates those
 four links of a synthetic operator by smooth, independent roll and pitch oscillations about
-the operator's heading axes, so the student learns that they carry nothing. Positions and the
-hands are the motion's own; the wobble fades in after the calibration pose (which the
-mapping calibrates on).
+the operator's heading axes, so the student learns that they carry nothing. A draw with a
+twist (`draw_wobble(..., twist=T)`) also turns them about the vertical, each on its own (a
+person's feet point out and turn ahead of the hips, the chest turns against them), leans the
+torso sideways further and lets the pelvis take a larger share of a bend: the held-out clip's
+feet turn up to 0.87 rad from the pelvis, its torso leans 0.53 rad, its pelvis pitches 0.78 rad.
+A swing (`draw_wobble(..., swing=A)`) turns the whole operator back and forth about the
+vertical through its pelvis, up to A rad at 0.1-0.35 Hz: the held-out clip's person swings their
+heading over 2.4 rad at up to 1.9 rad/s carrying the box, the synthetic motions turn one way.
+Otherwise positions and the hands are the motion's own; the wobble fades in after the
+calibration pose (which the mapping calibrates on).
 """
 
 from __future__ import annotations
@@ -19,7 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from controller.engage import minimum_jerk
-from controller.quaternion import quat_conjugate, quat_from_axis_angle, quat_mul
+from controller.quaternion import quat_conjugate, quat_from_axis_angle, quat_mul, quat_to_matrix
 
 __all__ = ["WobbleDraw", "ReferenceWobble", "draw_wobble"]
 
@@ -35,10 +42,17 @@ class WobbleDraw:
     frequency_hz: (4,) frequency of each link's oscillation [Hz].
     phase_rad: (4, 2) phases of roll and pitch.
     bend_rad: How far the torso bends forward at most, on top (a person reaching down to a box:
-        the held-out clip's torso pitches tens of training deviations out); the pelvis bends a
-        third as far. It rises and falls as (1 - cos) / 2 at `bend_hz`.
+        the held-out clip's torso pitches tens of training deviations out); the pelvis bends
+        `pelvis_bend_share` as far. It rises and falls as (1 - cos) / 2 at `bend_hz`.
     bend_hz: Frequency of the bend [Hz].
     fade_s: Time to fade the wobble in after the calibration hold and blend [s].
+    yaw_rad: (4,) amplitude of each link's turn about the vertical, at its `frequency_hz`.
+    yaw_phase_rad: (4,) phases of the turns.
+    pelvis_bend_share: The pelvis's bend as a fraction of the torso's, in [0, 1].
+    swing_rad: Amplitude of the whole operator's turn about the vertical through its pelvis:
+        every tracker, hands included, turns by swing_rad sin(2π swing_hz t + swing_phase_rad).
+    swing_hz: Frequency of the swing [Hz].
+    swing_phase_rad: Its phase.
     """
 
     roll_rad: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0)
@@ -48,12 +62,25 @@ class WobbleDraw:
     bend_rad: float = 0.0
     bend_hz: float = 0.2
     fade_s: float = 1.0
+    yaw_rad: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0)
+    yaw_phase_rad: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0)
+    pelvis_bend_share: float = 1.0 / 3.0
+    swing_rad: float = 0.0
+    swing_hz: float = 0.2
+    swing_phase_rad: float = 0.0
 
     def __post_init__(self) -> None:
         if not (len(self.roll_rad) == len(self.pitch_rad) == len(self.frequency_hz)
-                == len(self.phase_rad) == len(WOBBLING)):
+                == len(self.phase_rad) == len(self.yaw_rad) == len(self.yaw_phase_rad)
+                == len(WOBBLING)):
             raise ValueError(f"a wobble names {len(WOBBLING)} links: pelvis, torso, feet")
-        if max(map(abs, (*self.roll_rad, *self.pitch_rad))) > 0.8:
+        if not 0.0 <= self.pelvis_bend_share <= 1.0:
+            raise ValueError(f"pelvis_bend_share must be within [0, 1], got "
+                             f"{self.pelvis_bend_share}")
+        if not 0.0 <= self.swing_rad <= 1.6 or self.swing_hz <= 0.0:
+            raise ValueError(f"swing_rad must be within [0, 1.6] rad and swing_hz positive, got "
+                             f"{self.swing_rad}, {self.swing_hz}")
+        if max(map(abs, (*self.roll_rad, *self.pitch_rad, *self.yaw_rad))) > 0.8:
             raise ValueError("wobble amplitudes must be within 0.8 rad")
         if not 0.0 <= self.bend_rad <= 1.2:
             raise ValueError(f"bend_rad must be within [0, 1.2] rad, got {self.bend_rad}")
@@ -61,20 +88,44 @@ class WobbleDraw:
             raise ValueError("frequency_hz, bend_hz and fade_s must be positive")
 
 
-def draw_wobble(rng: np.random.Generator, scale: float = 1.0) -> WobbleDraw:
+def draw_wobble(rng: np.random.Generator, scale: float = 1.0, twist: float = 0.0,
+                swing: float = 0.0) -> WobbleDraw:
     """A wobble: trunk (pelvis, torso) roll and pitch up to 0.12 rad, feet up to 0.2 rad roll and
     0.5 rad pitch, each amplitude uniform from zero, at 0.3-2 Hz; half of the time a bend of the
-    torso up to 0.7 rad at 0.1-0.4 Hz; `scale` multiplies the amplitudes."""
+    torso up to 0.7 rad at 0.1-0.4 Hz; `scale` multiplies the amplitudes.
+
+    `twist` > 0 adds, each amplitude uniform from zero and multiplied by `twist`: turns about
+    the vertical up to 0.1 rad (pelvis), 0.2 rad (torso), 0.35 rad (each foot); a sideways
+    lean of the torso up to 0.25 rad more; a pelvis share of the bend from 1/3 up to
+    1/3 + 0.25 `twist`. `swing` > 0 adds a swing of the whole operator, its amplitude uniform
+    up to `swing` [rad], at 0.1-0.35 Hz. With `twist` and `swing` 0 the draw and the
+    generator's state are those of a wobble without them; with `swing` 0, those of a twist
+    without a swing."""
     trunk, feet_roll, feet_pitch = 0.12 * scale, 0.2 * scale, 0.5 * scale
     bend = float(rng.uniform(0.0, 0.7 * scale)) if rng.random() < 0.5 else 0.0
+    roll = rng.uniform(0, 1, 4) * [trunk, trunk, feet_roll, feet_roll]
+    pitch = rng.uniform(0, 1, 4) * [trunk, trunk, feet_pitch, feet_pitch]
+    frequency = rng.uniform(0.3, 2.0, 4)
+    phase = rng.uniform(0, 2 * math.pi, (4, 2))
+    bend_hz = float(rng.uniform(0.1, 0.4))
+    yaw, yaw_phase, share = np.zeros(4), np.zeros(4), 1.0 / 3.0
+    if twist > 0.0:
+        yaw = rng.uniform(0, 1, 4) * np.array([0.1, 0.2, 0.35, 0.35]) * twist
+        yaw_phase = rng.uniform(0, 2 * math.pi, 4)
+        roll[1] += float(rng.uniform(0.0, 0.25 * twist))
+        share = float(rng.uniform(1.0 / 3.0, 1.0 / 3.0 + 0.25 * twist))
+    swing_rad, swing_hz, swing_phase = 0.0, 0.2, 0.0
+    if swing > 0.0:
+        swing_rad = float(rng.uniform(0.0, swing))
+        swing_hz = float(rng.uniform(0.1, 0.35))
+        swing_phase = float(rng.uniform(0.0, 2.0 * math.pi))
     return WobbleDraw(
-        roll_rad=tuple(float(v) for v in rng.uniform(0, 1, 4) * [trunk, trunk, feet_roll,
-                                                                 feet_roll]),
-        pitch_rad=tuple(float(v) for v in rng.uniform(0, 1, 4) * [trunk, trunk, feet_pitch,
-                                                                  feet_pitch]),
-        frequency_hz=tuple(float(v) for v in rng.uniform(0.3, 2.0, 4)),
-        phase_rad=tuple((float(a), float(b)) for a, b in rng.uniform(0, 2 * math.pi, (4, 2))),
-        bend_rad=bend, bend_hz=float(rng.uniform(0.1, 0.4)))
+        roll_rad=tuple(float(v) for v in roll), pitch_rad=tuple(float(v) for v in pitch),
+        frequency_hz=tuple(float(v) for v in frequency),
+        phase_rad=tuple((float(a), float(b)) for a, b in phase),
+        bend_rad=bend, bend_hz=bend_hz, yaw_rad=tuple(float(v) for v in yaw),
+        yaw_phase_rad=tuple(float(v) for v in yaw_phase), pelvis_bend_share=min(share, 1.0),
+        swing_rad=swing_rad, swing_hz=swing_hz, swing_phase_rad=swing_phase)
 
 
 class ReferenceWobble:
@@ -82,7 +133,8 @@ class ReferenceWobble:
 
     `tracker_poses(t)` returns positions (7, 3) [m] and quats (7, 4) (w, x, y, z) in the world
     frame; rows `WOBBLING` are turned by R_h R_w R_h^T, R_h the operator's heading (the pelvis
-    segment's yaw) and R_w the roll (about x) then pitch (about y) of the draw at `t`.
+    segment's yaw) and R_w the yaw (about z), roll (about x) then pitch (about y) of the draw
+    at `t`; then every row turns by the swing about the vertical through the pelvis.
     """
 
     def __init__(self, operator, draw: WobbleDraw) -> None:
@@ -90,14 +142,22 @@ class ReferenceWobble:
         self.body, self.motion = operator.body, operator.motion
 
     def angles(self, t: float) -> np.ndarray:
-        """(4, 2) roll and pitch of the wobbling links at time `t` [rad]."""
+        """(4, 3) roll, pitch and yaw of the wobbling links at time `t` [rad]."""
         d, m = self.draw, self.motion
         fade = float(minimum_jerk((t - m.calibration_s - m.blend_s) / d.fade_s))
-        w = 2.0 * math.pi * np.asarray(d.frequency_hz)[:, None] * t + np.asarray(d.phase_rad)
-        angles = np.stack([d.roll_rad, d.pitch_rad], axis=1) * np.sin(w)
+        w = 2.0 * math.pi * np.asarray(d.frequency_hz) * t
+        phases = np.column_stack([np.asarray(d.phase_rad), d.yaw_phase_rad])
+        angles = np.stack([d.roll_rad, d.pitch_rad, d.yaw_rad], axis=1) * np.sin(w[:, None]
+                                                                                + phases)
         bend = d.bend_rad * 0.5 * (1.0 - math.cos(2.0 * math.pi * d.bend_hz * t))
-        angles[:2, 1] += (bend / 3.0, bend)  # pelvis, torso: forward is +pitch about y
+        angles[:2, 1] += (d.pelvis_bend_share * bend, bend)  # forward is +pitch about y
         return fade * angles
+
+    def swing(self, t: float) -> float:
+        """The whole operator's turn about the vertical at time `t` [rad]."""
+        d, m = self.draw, self.motion
+        fade = float(minimum_jerk((t - m.calibration_s - m.blend_s) / d.fade_s))
+        return fade * d.swing_rad * math.sin(2.0 * math.pi * d.swing_hz * t + d.swing_phase_rad)
 
     def tracker_poses(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         positions, segments = self.operator.body_poses(t)
@@ -107,9 +167,16 @@ class ReferenceWobble:
         angles = self.angles(t)
         roll = quat_from_axis_angle(np.array([1.0, 0.0, 0.0]), angles[:, 0])
         pitch = quat_from_axis_angle(np.array([0.0, 1.0, 0.0]), angles[:, 1])
-        local = quat_mul(roll, pitch)
+        yaw = quat_from_axis_angle(np.array([0.0, 0.0, 1.0]), angles[:, 2])
+        local = quat_mul(yaw, quat_mul(roll, pitch))
         turn = quat_mul(quat_mul(heading, local), quat_conjugate(heading))
         quats[list(WOBBLING)] = quat_mul(turn, quats[list(WOBBLING)])
+        swing = self.swing(t)
+        if swing != 0.0:
+            swing_q = quat_from_axis_angle(np.array([0.0, 0.0, 1.0]), swing)
+            pivot = positions[0] * [1.0, 1.0, 0.0]
+            positions = pivot + (positions - pivot) @ quat_to_matrix(swing_q).T
+            quats = quat_mul(swing_q, quats)
         return positions, quats
 
     def link_poses(self, t: float) -> tuple[np.ndarray, np.ndarray]:

@@ -86,3 +86,66 @@ def test_training_wobbles_synthetic_episodes_and_bad_settings_are_refused():
         WobbleDraw(roll_rad=(0.0,))
     with pytest.raises(ValueError, match="reference_wobble"):
         RandomisationCfg(reference_wobble=2.0)
+
+
+def test_a_twist_turns_a_foot_about_the_vertical_and_the_pelvis_takes_its_share_of_a_bend():
+    operator = SyntheticOperator(motion=MotionCfg(motion="turn", yaw_rate=0.5, start_yaw=0.9))
+    draw = WobbleDraw(yaw_rad=(0.0, 0.0, 0.0, 0.4), frequency_hz=(1.0, 1.0, 1.0, 0.8),
+                      yaw_phase_rad=(0.0, 0.0, 0.0, 0.3), bend_rad=0.6, bend_hz=0.25,
+                      pelvis_bend_share=0.6)
+    wobbled = ReferenceWobble(operator, draw)
+    t = operator.motion.calibration_s + operator.motion.blend_s + 2.7
+    (_, q), (p0, q0) = wobbled.tracker_poses(t), operator.tracker_poses(t)
+    axis, angle = _turn(q[5], q0[5])
+    assert abs(axis[2]) == pytest.approx(1.0, abs=1e-6)  # about the vertical, nothing else
+    assert angle * axis[2] == pytest.approx(0.4 * math.sin(2 * math.pi * 0.8 * t + 0.3),
+                                            abs=1e-6)
+    forward = 0.5 * (p0[2] + p0[3]) - p0[0]
+    left = np.cross([0.0, 0.0, 1.0], np.array([forward[0], forward[1], 0.0]))
+    bend = 0.6 * 0.5 * (1.0 - math.cos(2 * math.pi * 0.25 * t))
+    axis, angle = _turn(q[0], q0[0])
+    assert angle * np.dot(axis, left / np.linalg.norm(left)) == pytest.approx(0.6 * bend,
+                                                                               abs=1e-6)
+    # Drawn: within the documented bounds, and without a twist the same draw as before it.
+    draws = [draw_wobble(np.random.default_rng(k), 1.5, twist=1.0) for k in range(200)]
+    yaw = np.array([d.yaw_rad for d in draws])
+    assert (yaw <= [0.1, 0.2, 0.35, 0.35]).all() and yaw[:, 2:].max() > 0.3
+    share = np.array([d.pelvis_bend_share for d in draws])
+    assert share.min() >= 1 / 3 and share.max() <= 1 / 3 + 0.25 and share.max() > 0.5
+    plain, twisted = draw_wobble(np.random.default_rng(3), 1.5), draws[3]
+    assert twisted.pitch_rad == plain.pitch_rad and twisted.bend_rad == plain.bend_rad
+    assert twisted.roll_rad[1] >= plain.roll_rad[1] and plain.yaw_rad == (0.0,) * 4
+    with pytest.raises(ValueError, match="pelvis_bend_share"):
+        WobbleDraw(pelvis_bend_share=1.5)
+    with pytest.raises(ValueError, match="need reference_wobble"):
+        RandomisationCfg(reference_wobble=0.0, reference_twist=1.0)
+
+
+def test_a_swing_turns_the_whole_operator_about_the_vertical_through_its_pelvis():
+    operator = SyntheticOperator(motion=MotionCfg(motion="walk"))
+    draw = WobbleDraw(swing_rad=1.1, swing_hz=0.2, swing_phase_rad=0.4)
+    wobbled = ReferenceWobble(operator, draw)
+    t = operator.motion.calibration_s + operator.motion.blend_s + 4.2
+    (p, q), (p0, q0) = wobbled.tracker_poses(t), operator.tracker_poses(t)
+    expected = 1.1 * math.sin(2 * math.pi * 0.2 * t + 0.4)
+    np.testing.assert_allclose(p[0], p0[0], atol=1e-12)  # the pivot stays
+    for row in range(len(p)):
+        axis, angle = _turn(q[row], q0[row])
+        assert angle * axis[2] == pytest.approx(expected, abs=1e-6)
+        before, after = (p0[row] - p0[0])[:2], (p[row] - p0[0])[:2]
+        assert np.linalg.norm(after) == pytest.approx(np.linalg.norm(before), abs=1e-9)
+        if np.linalg.norm(before) > 0.05:  # planar angle between, from the positions alone
+            turned = math.atan2(before[0] * after[1] - before[1] * after[0], before @ after)
+            assert turned == pytest.approx(expected, abs=1e-6)
+        assert p[row, 2] == pytest.approx(p0[row, 2], abs=1e-12)
+    calm = operator.motion.calibration_s - 0.5
+    for got, want in zip(wobbled.tracker_poses(calm), operator.tracker_poses(calm), strict=True):
+        np.testing.assert_allclose(got, want, atol=1e-12)
+    draws = [draw_wobble(np.random.default_rng(k), 1.5, 1.5, swing=1.2) for k in range(100)]
+    amplitudes = np.array([d.swing_rad for d in draws])
+    assert amplitudes.max() <= 1.2 and amplitudes.max() > 1.0
+    assert draws[5].yaw_rad == draw_wobble(np.random.default_rng(5), 1.5, 1.5).yaw_rad
+    with pytest.raises(ValueError, match="swing_rad"):
+        WobbleDraw(swing_rad=2.0)
+    with pytest.raises(ValueError, match="reference_swing"):
+        RandomisationCfg(reference_swing=2.0)
