@@ -195,7 +195,8 @@ GENERATED: dict[str, tuple[str, str]] = {
                 "zenoh", "server.cli.publish_command"),
     "bridge": ("device bridges (optitrack, steamvr-udp, openvr, pico): a device's stream to wire "
                "format v1 over zenoh", "server.cli.bridge_command"),
-    "train": ("train a learned policy (student: loco-ik seeing ahead, distilled by DAgger)",
+    "train": ("train a learned policy (student: loco-ik seeing ahead, distilled by DAgger; "
+              "average: the mean of its iterates)",
               "server.cli.train_command"),
 }
 

@@ -5,6 +5,9 @@ DAgger in the server's own loop, export it as ONNX and check that it stays up
 defaults are the CI variant's (`QuickTrainCfg`).
 
 Prints the run's summary as JSON; exits 1 if the loss did not fall or a stays-up check failed.
+
+`extremcontrol train average --out FILE ITERATE...`: the student whose weights are the mean of
+the iterates' (`policies.training.average`); prints {"out", "size_bytes", "averaged_from"}.
 """
 
 from __future__ import annotations
@@ -12,15 +15,19 @@ from __future__ import annotations
 import json
 import sys
 from collections.abc import Sequence
+from pathlib import Path
 
 from server.cli.generate import Flag, UsageError, parse
 
 __all__ = ["main", "train_config"]
 
-TARGETS = ("student",)
-USAGE = ("usage: extremcontrol train student [--quick] [OPTIONS]\n\n"
+TARGETS = ("student", "average")
+USAGE = ("usage: extremcontrol train student [--quick] [OPTIONS]\n"
+         "       extremcontrol train average --out FILE ITERATE ITERATE...\n\n"
          "  student   distil loco-ik (seeing h ahead) into one MLP by DAgger in the real loop;\n"
-         "            `extremcontrol train student --help` lists its options")
+         "            `extremcontrol train student --help` lists its options\n"
+         "  average   one student whose weights are the mean of iterates of one run\n"
+         "            (`--keep-iterations` keeps them in OUT's student.iterations/)")
 
 
 def train_config(argv: Sequence[str]):
@@ -51,8 +58,41 @@ def train_config(argv: Sequence[str]):
                              "defaults (under 3 minutes).")
 
 
+def average_arguments(argv: Sequence[str]) -> tuple[str, list[str]]:
+    """The (out, files) of `extremcontrol train average ARGV`.
+
+    Raises:
+        UsageError: No --out, fewer than two files, or a file that does not exist.
+    """
+    usage = "usage: extremcontrol train average --out FILE ITERATE ITERATE..."
+    argv = list(argv)
+    if any(a in ("-h", "--help") for a in argv):
+        print(usage + "\n\nWrite the student whose weights are the mean of the iterates' "
+              "(iterates of one run:\nsame layout, widths, clip and normalisation).")
+        raise SystemExit(0)
+    if "--out" not in argv or argv.index("--out") == len(argv) - 1:
+        raise UsageError(f"say where to write the average: {usage}")
+    at = argv.index("--out")
+    out, files = argv[at + 1], argv[:at] + argv[at + 2:]
+    unknown = [a for a in files if a.startswith("-")]
+    if unknown:
+        raise UsageError(f"unknown option {unknown[0]}: {usage}")
+    if len(files) < 2:
+        raise UsageError(f"averaging needs two or more iterates: {usage}")
+    missing = [f for f in files if not Path(f).is_file()]
+    if missing:
+        raise UsageError(f"no such file: {', '.join(missing)}")
+    return out, files
+
+
 def main(argv: Sequence[str]) -> int:
-    """`extremcontrol train student ARGS`."""
+    """`extremcontrol train student ARGS` or `extremcontrol train average ARGS`."""
+    if argv and argv[0] == "average":
+        from policies.training.average import average_students
+
+        out, files = average_arguments(argv[1:])
+        print(json.dumps(average_students(files, out)))
+        return 0
     from policies.training.train import train_student
 
     cfg = train_config(argv)

@@ -17,7 +17,7 @@ import pytest
 torch = pytest.importorskip("torch")
 
 from policies.checkpoint import CheckpointPolicy, load_checkpoint  # noqa: E402
-from policies.errors import PolicyError  # noqa: E402
+from policies.errors import CheckpointError, PolicyError  # noqa: E402
 from policies.loco_ik import LocoIKPolicy  # noqa: E402
 from policies.observation import (  # noqa: E402
     student_gait_layout,
@@ -26,6 +26,7 @@ from policies.observation import (  # noqa: E402
 )
 from policies.policy_registry import make_policy, policy_base_mode, policy_usages  # noqa: E402
 from policies.training import student_policy  # noqa: E402
+from policies.training.average import average_students  # noqa: E402
 from policies.training.config import QuickTrainCfg, RandomisationCfg, quick_cfg  # noqa: E402
 from policies.training.delayed_stream import DelayedStream  # noqa: E402
 from policies.training.export import export_student, student_metadata  # noqa: E402
@@ -40,7 +41,7 @@ from policies.training.rollout import (  # noqa: E402
 from policies.training.student_net import StudentMLP  # noqa: E402
 from policies.training.student_policy import StudentPolicy  # noqa: E402
 from server.cli.generate import UsageError  # noqa: E402
-from server.cli.train_command import train_config  # noqa: E402
+from server.cli.train_command import average_arguments, train_config  # noqa: E402
 from sim import G1ModelCfg, G1Sim, g1  # noqa: E402
 from sim.model import shared_g1_model  # noqa: E402
 
@@ -348,6 +349,57 @@ def test_clips_are_split_whole_and_a_held_out_clip_is_never_trained_on(tmp_path)
         split_clips(tmp_path, ("a", "b"), ("b",))
     with pytest.raises(ValueError):
         quick_cfg(clips=("b",), held_out_clips=("b",))
+
+
+def test_the_average_of_iterates_acts_as_the_module_with_the_mean_weights(setup, tmp_path):
+    meta = student_metadata(setup.joint_names, setup.default_pose, setup.action_scale,
+                            setup.kp, setup.kd, setup.policy_rate_hz)
+    data = np.random.default_rng(5).normal(0.0, 0.5, (64, 197))
+    deploy = {"horizon_s": 0.0, "feedforward_joints": list(setup.feedforward_joints),
+              "gravity_compensation_joints": list(setup.gravity_joints)}
+    nets, files = [], []
+    for k in range(3):  # iterates of one run: one normalisation, different weights
+        torch.manual_seed(10 + k)
+        net = StudentMLP(197, 29, (16, 8), input_clip=3.0)
+        net.set_normalisation(data)
+        nets.append(net)
+        files.append(export_student(net, tmp_path / f"iter{k}.onnx", meta,
+                                    {**deploy, "hidden": [16, 8], "input_clip": 3.0,
+                                     "iterations": k}))
+    out = tmp_path / "average.onnx"
+    summary = average_students(files, out)
+    assert summary["out"] == str(out) and summary["size_bytes"] == out.stat().st_size
+    # Independent: torch's mean of the state dicts, run by torch itself.
+    mean = StudentMLP(197, 29, (16, 8), input_clip=3.0)
+    mean.load_state_dict({k: torch.stack([n.state_dict()[k].float() for n in nets]).mean(0)
+                          for k in nets[0].state_dict()})
+    obs = np.random.default_rng(6).normal(0.0, 1.0, (5, 197)).astype(np.float32)
+    loaded = load_checkpoint(out, setup.joint_names)
+    for x in obs:
+        np.testing.assert_allclose(loaded.run(x), mean.act(x), rtol=1e-5, atol=1e-6)
+    assert np.abs(loaded.run(obs[0]) - nets[-1].act(obs[0])).max() > 1e-3  # not the last one
+    entry = student_policy.read_training_metadata(out)
+    assert entry["averaged_from"] == [f.name for f in files] and entry["iterations"] == 2
+    StudentPolicy(out, setup.joint_names)  # deployable by name like any student
+    # Another run's normalisation, another width, or one file: refused, nothing written.
+    other = StudentMLP(197, 29, (16, 8), input_clip=3.0)
+    other.set_normalisation(data + 1.0)
+    stranger = export_student(other, tmp_path / "other.onnx", meta,
+                              {**deploy, "hidden": [16, 8], "input_clip": 3.0})
+    wider = export_student(StudentMLP(197, 29, (32, 8), input_clip=3.0), tmp_path / "w.onnx",
+                           meta, {**deploy, "hidden": [32, 8], "input_clip": 3.0})
+    refused = tmp_path / "refused.onnx"
+    for bad, match in (([files[0], stranger], "obs_mean"), ([files[0], wider], "hidden"),
+                       ([files[0]], "two or more")):
+        with pytest.raises(CheckpointError, match=match):
+            average_students(bad, refused)
+        assert not refused.exists()
+    with pytest.raises(UsageError, match="where to write"):
+        average_arguments([str(files[0]), str(files[1])])
+    with pytest.raises(UsageError, match="no such file"):
+        average_arguments(["--out", str(refused), str(files[0]), str(tmp_path / "none.onnx")])
+    assert average_arguments(["--out", "x.onnx", str(files[0]), str(files[1])]) == (
+        "x.onnx", [str(files[0]), str(files[1])])
 
 
 def test_the_command_line_takes_the_quick_variant_and_refuses_unknown_targets():
