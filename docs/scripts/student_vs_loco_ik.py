@@ -16,7 +16,7 @@ bend, `--swing A` swings the whole operator about the vertical by up to A rad), 
 
     python docs/scripts/student_vs_loco_ik.py [--student FILE] [--seconds 30] \
         [--motions walk pace] [--clips sub10_largebox_049] \
-        [--policies student loco-ik loco-ik-before] [--wobble 1.5 [--twist 1.5] [--swing 1.2]] \
+        [--policies student loco-ik loco-ik-before] [--wobble 1.5] [--twist 1.5] [--swing 1.2] \
         [--json OUT]
 """
 
@@ -51,7 +51,7 @@ def run(policy: str, motion: str, seconds: float, cfg: TrainCfg, wobble: float =
     operator: object
     if motion in MOTIONS:
         operator = SyntheticOperator(motion=MotionCfg(motion=motion))
-        if wobble > 0.0:
+        if max(wobble, twist, swing) > 0.0:
             rng = np.random.default_rng(wobble_seed + MOTIONS.index(motion))
             operator = ReferenceWobble(operator, draw_wobble(rng, wobble, twist, swing))
     else:  # a clip: data/clips/<name>.pt
@@ -75,8 +75,8 @@ def run(policy: str, motion: str, seconds: float, cfg: TrainCfg, wobble: float =
            "pelvis_min_m": round(float(loop.pelvis_height_min_m), 3),
            "stayed_up": bool(loop.pelvis_height_min_m > 0.6 and loop.policy_errors == 0),
            "wobble": wobble if motion in MOTIONS else 0.0,
-           "twist": twist if motion in MOTIONS and wobble > 0.0 else 0.0,
-           "swing": swing if motion in MOTIONS and wobble > 0.0 else 0.0,
+           "twist": twist if motion in MOTIONS else 0.0,
+           "swing": swing if motion in MOTIONS else 0.0,
            "wall_s": round(wall, 1)}
     if tracked:
         p, q, tp, tq = (np.array([getattr(r, k) for r in tracked]) for k in (
@@ -108,15 +108,12 @@ def main() -> int:
                         help="reference wobble scale on the synthetic motions (0: none)")
     parser.add_argument("--wobble-seed", type=int, default=0)
     parser.add_argument("--twist", type=float, default=0.0,
-                        help="the wobble's twist scale (draw_wobble's twist; needs --wobble)")
+                        help="the wobble's twist scale (draw_wobble's twist)")
     parser.add_argument("--swing", type=float, default=0.0,
-                        help="the wobble's largest swing [rad] (draw_wobble's swing; "
-                        "needs --wobble)")
+                        help="the wobble's largest swing [rad] (draw_wobble's swing)")
     parser.add_argument("--json", default="-")
     args = parser.parse_args()
     cfg = TrainCfg()
-    if (args.twist > 0.0 or args.swing > 0.0) and args.wobble <= 0.0:
-        parser.error("--twist and --swing are part of the wobble: give --wobble too")
     missing = [c for c in args.clips if not (Path(cfg.clip_dir) / f"{c}.pt").is_file()]
     if missing:
         parser.error(f"no clip {', '.join(missing)} in {cfg.clip_dir}/: fetch the clips with "

@@ -46,10 +46,10 @@ class RandomisationCfg:
             (0: none; 1.5, the default, trained the shipped student).
         reference_twist: Scale of the wobble's turns about the vertical, sideways torso lean and
             deeper pelvis bend (`draw_wobble`'s `twist`: at 1, feet turn up to 0.35 rad from
-            the heading; 0: none). Only with `reference_wobble` > 0.
+            the heading; 0: none; 1.5, the default, trained the shipped student).
         reference_swing: Largest swing of the whole synthetic operator about the vertical
             through its pelvis, back and forth at 0.1-0.35 Hz (`draw_wobble`'s `swing`) [rad];
-            0: none. Only with `reference_wobble` > 0.
+            0: none; 1.2, the default, trained the shipped student.
     """
 
     mass_scale: float = 0.05
@@ -63,8 +63,8 @@ class RandomisationCfg:
     stream_delay_max_s: float = 0.03
     body_height_m: tuple[float, float] = (1.55, 1.90)
     reference_wobble: float = 1.5
-    reference_twist: float = 0.0
-    reference_swing: float = 0.0
+    reference_twist: float = 1.5
+    reference_swing: float = 1.2
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.reference_wobble <= 1.6:
@@ -76,10 +76,6 @@ class RandomisationCfg:
         if not 0.0 <= self.reference_swing <= 1.6:
             raise ValueError(f"reference_swing must be within [0, 1.6] rad, got "
                              f"{self.reference_swing}")
-        if (self.reference_twist > 0.0 or self.reference_swing > 0.0) \
-                and self.reference_wobble <= 0.0:
-            raise ValueError("reference_twist and reference_swing need reference_wobble > 0 "
-                             "(they are part of the wobble)")
         for name in ("mass_scale", "friction_scale"):
             if not 0.0 <= getattr(self, name) < 1.0:
                 raise ValueError(f"{name} must be within [0, 1), got {getattr(self, name)}")

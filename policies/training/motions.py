@@ -48,7 +48,7 @@ class MotionSource:
                  wobble: float = 0.0, twist: float = 0.0, swing: float = 0.0):
         """An operator for one episode; `rng` None plays the motion's defaults (evaluation: a
         clip as captured, once), else one drawn from it (a clip: a `ClipVariant`; a synthetic
-        motion with `wobble` > 0: a `ReferenceWobble` of that scale, `twist` and `swing`)."""
+        motion with `wobble`, `twist` or `swing` > 0: a `ReferenceWobble` of them)."""
         if self.kind == "clip":
             from server.bench.floor_bench import ClipOperator
 
@@ -60,7 +60,7 @@ class MotionSource:
             clip.start_at(draw.start_s)
             return ClipVariant(clip, draw)
         operator = synthetic_operator(self.name, rng, body_height_m)
-        if rng is None or wobble <= 0.0:
+        if rng is None or max(wobble, twist, swing) <= 0.0:
             return operator
         return ReferenceWobble(operator, draw_wobble(rng, wobble, twist, swing))
 

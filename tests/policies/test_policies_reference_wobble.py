@@ -117,8 +117,13 @@ def test_a_twist_turns_a_foot_about_the_vertical_and_the_pelvis_takes_its_share_
     assert twisted.roll_rad[1] >= plain.roll_rad[1] and plain.yaw_rad == (0.0,) * 4
     with pytest.raises(ValueError, match="pelvis_bend_share"):
         WobbleDraw(pelvis_bend_share=1.5)
-    with pytest.raises(ValueError, match="need reference_wobble"):
-        RandomisationCfg(reference_wobble=0.0, reference_twist=1.0)
+    with pytest.raises(ValueError, match="reference_twist"):
+        RandomisationCfg(reference_twist=2.5)
+    # A twist alone still wobbles (the knobs are independent); all three at 0 do not.
+    rng = np.random.default_rng(1)
+    source = MotionSource("walk", "synthetic")
+    assert isinstance(source.operator(rng, wobble=0.0, twist=1.0), ReferenceWobble)
+    assert isinstance(source.operator(rng, wobble=0.0, twist=0.0, swing=0.0), SyntheticOperator)
 
 
 def test_a_swing_turns_the_whole_operator_about_the_vertical_through_its_pelvis():

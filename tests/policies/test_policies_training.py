@@ -50,7 +50,8 @@ pytestmark = pytest.mark.filterwarnings("ignore::DeprecationWarning")
 NO_RANDOMISATION = RandomisationCfg(mass_scale=0.0, friction_scale=0.0, joint_pos_noise_rad=0.0,
                                     joint_vel_noise_radps=0.0, gyro_noise_radps=0.0,
                                     rotation_noise=0.0, disturbance_rad=0.0,
-                                    stream_delay_max_s=0.0, reference_wobble=0.0)
+                                    stream_delay_max_s=0.0, reference_wobble=0.0,
+                                    reference_twist=0.0, reference_swing=0.0)
 
 
 @pytest.fixture(scope="module")
