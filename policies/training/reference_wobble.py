@@ -143,21 +143,25 @@ class ReferenceWobble:
 
     def angles(self, t: float) -> np.ndarray:
         """(4, 3) roll, pitch and yaw of the wobbling links at time `t` [rad]."""
-        d, m = self.draw, self.motion
-        fade = float(minimum_jerk((t - m.calibration_s - m.blend_s) / d.fade_s))
+        d = self.draw
         w = 2.0 * math.pi * np.asarray(d.frequency_hz) * t
         phases = np.column_stack([np.asarray(d.phase_rad), d.yaw_phase_rad])
         angles = np.stack([d.roll_rad, d.pitch_rad, d.yaw_rad], axis=1) * np.sin(w[:, None]
                                                                                 + phases)
         bend = d.bend_rad * 0.5 * (1.0 - math.cos(2.0 * math.pi * d.bend_hz * t))
         angles[:2, 1] += (d.pelvis_bend_share * bend, bend)  # forward is +pitch about y
-        return fade * angles
+        return self._fade(t) * angles
 
     def swing(self, t: float) -> float:
         """The whole operator's turn about the vertical at time `t` [rad]."""
-        d, m = self.draw, self.motion
-        fade = float(minimum_jerk((t - m.calibration_s - m.blend_s) / d.fade_s))
-        return fade * d.swing_rad * math.sin(2.0 * math.pi * d.swing_hz * t + d.swing_phase_rad)
+        d = self.draw
+        return self._fade(t) * d.swing_rad * math.sin(2.0 * math.pi * d.swing_hz * t
+                                                       + d.swing_phase_rad)
+
+    def _fade(self, t: float) -> float:
+        """0 until the calibration hold and blend end, then up to 1 over `fade_s`."""
+        m = self.motion
+        return float(minimum_jerk((t - m.calibration_s - m.blend_s) / self.draw.fade_s))
 
     def tracker_poses(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         positions, segments = self.operator.body_poses(t)

@@ -46,6 +46,8 @@ def train_config(argv: Sequence[str]):
         raise UsageError(f"say what to train: {', '.join(TARGETS)}")
     if argv[0] not in TARGETS:
         raise UsageError(f"unknown training target {argv[0]!r}; choose from {', '.join(TARGETS)}")
+    if argv[0] != "student":  # average takes files, not a TrainCfg (`average_arguments`)
+        raise UsageError("usage: extremcontrol train average --out FILE ITERATE ITERATE...")
     rest = argv[1:]
     cls = QuickTrainCfg if "--quick" in rest else TrainCfg
     flags = {"horizon_s": Flag(name="horizon-s"), "out": Flag(metavar="FILE"),

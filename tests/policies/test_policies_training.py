@@ -413,6 +413,8 @@ def test_the_command_line_takes_the_quick_variant_and_refuses_unknown_targets():
         train_config(["teacher"])
     with pytest.raises(UsageError):
         train_config([])
+    with pytest.raises(UsageError, match="train average --out"):
+        train_config(["average", "--iterations", "2"])  # files, not training options
 
 
 @pytest.mark.slow
