@@ -11,13 +11,14 @@ over the teleoperated ticks), and the policy stage's p50 / p99 [ms]. `loco-ik-be
 `--wobble S` plays the synthetic motions with the training's reference wobble of scale S
 (`policies.training.reference_wobble`: the pelvis, torso and feet roll and pitch as a person's
 do; `--twist T` also turns them about the vertical, leans the torso and deepens the pelvis's
-bend, `--swing A` swings the whole operator about the vertical by up to A rad), drawn from
+bend, `--swing A` swings the whole operator about the vertical by up to A rad, `--facing F`
+turns it to a constant angle within ±F rad of the way it moves: walks backwards), drawn from
 `--wobble-seed` plus the motion's index, the same for every policy.
 
     python docs/scripts/student_vs_loco_ik.py [--student FILE] [--seconds 30] \
         [--motions walk pace] [--clips sub10_largebox_049] \
         [--policies student loco-ik loco-ik-before] [--wobble 1.5] [--twist 1.5] [--swing 1.2] \
-        [--json OUT]
+        [--facing 3.14] [--json OUT]
 """
 
 from __future__ import annotations
@@ -44,16 +45,17 @@ LOCO_IK_BEFORE = {"max_forward_mps": 0.8, "max_yaw_rate": 1.0, "yaw_gain": 1.0}
 
 
 def run(policy: str, motion: str, seconds: float, cfg: TrainCfg, wobble: float = 0.0,
-        wobble_seed: int = 0, twist: float = 0.0, swing: float = 0.0) -> dict:
+        wobble_seed: int = 0, twist: float = 0.0, swing: float = 0.0,
+        facing: float = 0.0) -> dict:
     before = policy == "loco-ik-before"
     if before:
         policy = "loco-ik"
     operator: object
     if motion in MOTIONS:
         operator = SyntheticOperator(motion=MotionCfg(motion=motion))
-        if max(wobble, twist, swing) > 0.0:
+        if max(wobble, twist, swing, facing) > 0.0:
             rng = np.random.default_rng(wobble_seed + MOTIONS.index(motion))
-            operator = ReferenceWobble(operator, draw_wobble(rng, wobble, twist, swing))
+            operator = ReferenceWobble(operator, draw_wobble(rng, wobble, twist, swing, facing))
     else:  # a clip: data/clips/<name>.pt
         operator = ClipOperator(Path(cfg.clip_dir) / f"{motion}.pt", ping_pong=True)
     loop = make_loop(cfg, SyntheticStream(operator, source="synthetic", rate_hz=STREAM_HZ),
@@ -77,6 +79,7 @@ def run(policy: str, motion: str, seconds: float, cfg: TrainCfg, wobble: float =
            "wobble": wobble if motion in MOTIONS else 0.0,
            "twist": twist if motion in MOTIONS else 0.0,
            "swing": swing if motion in MOTIONS else 0.0,
+           "facing": facing if motion in MOTIONS else 0.0,
            "wall_s": round(wall, 1)}
     if tracked:
         p, q, tp, tq = (np.array([getattr(r, k) for r in tracked]) for k in (
@@ -111,6 +114,8 @@ def main() -> int:
                         help="the wobble's twist scale (draw_wobble's twist)")
     parser.add_argument("--swing", type=float, default=0.0,
                         help="the wobble's largest swing [rad] (draw_wobble's swing)")
+    parser.add_argument("--facing", type=float, default=0.0,
+                        help="the wobble's largest constant turn [rad] (draw_wobble's facing)")
     parser.add_argument("--json", default="-")
     args = parser.parse_args()
     cfg = TrainCfg()
@@ -124,7 +129,7 @@ def main() -> int:
     for motion in [*args.motions, *args.clips]:
         for policy in policies:
             rows.append(run(policy, motion, args.seconds, cfg, args.wobble, args.wobble_seed,
-                            args.twist, args.swing))
+                            args.twist, args.swing, args.facing))
             print(json.dumps(rows[-1]), file=sys.stderr, flush=True)
     text = json.dumps({"script": "docs/scripts/student_vs_loco_ik.py", "seconds": args.seconds,
                        "student": args.student or "policies/checkpoints/student.onnx",

@@ -7,6 +7,7 @@ options from these fields, so each setting is declared once, here, with its help
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass, field
 from typing import Literal
 
@@ -50,6 +51,10 @@ class RandomisationCfg:
         reference_swing: Largest swing of the whole synthetic operator about the vertical
             through its pelvis, back and forth at 0.1-0.35 Hz (`draw_wobble`'s `swing`) [rad];
             0: none; 1.2, the default, trained the shipped student.
+        reference_facing: Largest constant turn of the whole synthetic operator from the way
+            it moves (`draw_wobble`'s `facing`, uniform in ±this, turned in after calibration
+            at up to 1.5 rad/s) [rad, at most π]: a walk becomes a walk backwards or
+            sideways. 0: none; π, the default, trained the shipped student.
     """
 
     mass_scale: float = 0.05
@@ -65,6 +70,7 @@ class RandomisationCfg:
     reference_wobble: float = 1.5
     reference_twist: float = 1.5
     reference_swing: float = 1.2
+    reference_facing: float = math.pi
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.reference_wobble <= 1.6:
@@ -76,6 +82,9 @@ class RandomisationCfg:
         if not 0.0 <= self.reference_swing <= 1.6:
             raise ValueError(f"reference_swing must be within [0, 1.6] rad, got "
                              f"{self.reference_swing}")
+        if not 0.0 <= self.reference_facing <= math.pi:
+            raise ValueError(f"reference_facing must be within [0, pi] rad, got "
+                             f"{self.reference_facing}")
         for name in ("mass_scale", "friction_scale"):
             if not 0.0 <= getattr(self, name) < 1.0:
                 raise ValueError(f"{name} must be within [0, 1), got {getattr(self, name)}")

@@ -45,10 +45,11 @@ class MotionSource:
     path: Path | None = None
 
     def operator(self, rng: np.random.Generator | None, body_height_m=(1.55, 1.90),
-                 wobble: float = 0.0, twist: float = 0.0, swing: float = 0.0):
+                 wobble: float = 0.0, twist: float = 0.0, swing: float = 0.0,
+                 facing: float = 0.0):
         """An operator for one episode; `rng` None plays the motion's defaults (evaluation: a
         clip as captured, once), else one drawn from it (a clip: a `ClipVariant`; a synthetic
-        motion with `wobble`, `twist` or `swing` > 0: a `ReferenceWobble` of them)."""
+        motion with `wobble`, `twist`, `swing` or `facing` > 0: a `ReferenceWobble` of them)."""
         if self.kind == "clip":
             from server.bench.floor_bench import ClipOperator
 
@@ -60,9 +61,9 @@ class MotionSource:
             clip.start_at(draw.start_s)
             return ClipVariant(clip, draw)
         operator = synthetic_operator(self.name, rng, body_height_m)
-        if rng is None or max(wobble, twist, swing) <= 0.0:
+        if rng is None or max(wobble, twist, swing, facing) <= 0.0:
             return operator
-        return ReferenceWobble(operator, draw_wobble(rng, wobble, twist, swing))
+        return ReferenceWobble(operator, draw_wobble(rng, wobble, twist, swing, facing))
 
     def duration_s(self, operator, episode_s: float) -> float:
         """How long an episode of it lasts [s]: `episode_s`; a clip played once its own

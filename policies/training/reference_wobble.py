@@ -14,6 +14,10 @@ feet turn up to 0.87 rad from the pelvis, its torso leans 0.53 rad, its pelvis p
 A swing (`draw_wobble(..., swing=A)`) turns the whole operator back and forth about the
 vertical through its pelvis, up to A rad at 0.1-0.35 Hz: the held-out clip's person swings their
 heading over 2.4 rad at up to 1.9 rad/s carrying the box, the synthetic motions turn one way.
+A facing (`draw_wobble(..., facing=F)`) turns the whole operator, after calibration, to a
+constant angle of up to F rad from the way it moves, so that a walk becomes a walk backwards or
+sideways: the held-out clip's person steps backwards with the box, and the synthetic motions
+only ever walk forwards (`pace` turns round at each end).
 Otherwise positions and the hands are the motion's own; the wobble fades in after the
 calibration pose (which the mapping calibrates on).
 """
@@ -28,10 +32,14 @@ import numpy as np
 from controller.engage import minimum_jerk
 from controller.quaternion import quat_conjugate, quat_from_axis_angle, quat_mul, quat_to_matrix
 
-__all__ = ["WobbleDraw", "ReferenceWobble", "draw_wobble"]
+__all__ = ["FACING_TURN_S_PER_RAD", "WobbleDraw", "ReferenceWobble", "draw_wobble"]
 
 #: Rows of a tracker frame that wobble: pelvis, torso, left foot, right foot.
 WOBBLING = (0, 1, 4, 5)
+
+#: The facing turns in over this many seconds per radian (at least `fade_s`): a minimum-jerk
+#: turn whose peak rate is 1.875 / 1.25 = 1.5 rad/s, within what the held-out person turns.
+FACING_TURN_S_PER_RAD = 1.25
 
 
 @dataclass(frozen=True)
@@ -53,6 +61,9 @@ class WobbleDraw:
         every tracker, hands included, turns by swing_rad sin(2π swing_hz t + swing_phase_rad).
     swing_hz: Frequency of the swing [Hz].
     swing_phase_rad: Its phase.
+    facing_rad: A constant turn of the whole operator about the vertical through its pelvis,
+        on top of the swing, reached after the calibration hold over
+        max(fade_s, FACING_TURN_S_PER_RAD |facing_rad|) seconds; within [-π, π].
     """
 
     roll_rad: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0)
@@ -68,6 +79,7 @@ class WobbleDraw:
     swing_rad: float = 0.0
     swing_hz: float = 0.2
     swing_phase_rad: float = 0.0
+    facing_rad: float = 0.0
 
     def __post_init__(self) -> None:
         if not (len(self.roll_rad) == len(self.pitch_rad) == len(self.frequency_hz)
@@ -80,6 +92,8 @@ class WobbleDraw:
         if not 0.0 <= self.swing_rad <= 1.6 or self.swing_hz <= 0.0:
             raise ValueError(f"swing_rad must be within [0, 1.6] rad and swing_hz positive, got "
                              f"{self.swing_rad}, {self.swing_hz}")
+        if not abs(self.facing_rad) <= math.pi:
+            raise ValueError(f"facing_rad must be within [-pi, pi], got {self.facing_rad}")
         if max(map(abs, (*self.roll_rad, *self.pitch_rad, *self.yaw_rad))) > 0.8:
             raise ValueError("wobble amplitudes must be within 0.8 rad")
         if not 0.0 <= self.bend_rad <= 1.2:
@@ -89,7 +103,7 @@ class WobbleDraw:
 
 
 def draw_wobble(rng: np.random.Generator, scale: float = 1.0, twist: float = 0.0,
-                swing: float = 0.0) -> WobbleDraw:
+                swing: float = 0.0, facing: float = 0.0) -> WobbleDraw:
     """A wobble: trunk (pelvis, torso) roll and pitch up to 0.12 rad, feet up to 0.2 rad roll and
     0.5 rad pitch, each amplitude uniform from zero, at 0.3-2 Hz; half of the time a bend of the
     torso up to 0.7 rad at 0.1-0.4 Hz; `scale` multiplies the amplitudes.
@@ -98,9 +112,10 @@ def draw_wobble(rng: np.random.Generator, scale: float = 1.0, twist: float = 0.0
     the vertical up to 0.1 rad (pelvis), 0.2 rad (torso), 0.35 rad (each foot); a sideways
     lean of the torso up to 0.25 rad more; a pelvis share of the bend from 1/3 up to
     1/3 + 0.25 `twist`. `swing` > 0 adds a swing of the whole operator, its amplitude uniform
-    up to `swing` [rad], at 0.1-0.35 Hz. With `twist` and `swing` 0 the draw and the
-    generator's state are those of a wobble without them; with `swing` 0, those of a twist
-    without a swing."""
+    up to `swing` [rad], at 0.1-0.35 Hz. `facing` > 0 [rad, at most π] turns the operator to a
+    constant angle uniform in [-facing, facing]. With `twist`, `swing` and `facing` 0 the draw
+    and the generator's state are those of a wobble without them; with `swing` 0, those of a
+    twist without a swing; with `facing` 0, those of the draw without a facing."""
     trunk, feet_roll, feet_pitch = 0.12 * scale, 0.2 * scale, 0.5 * scale
     bend = float(rng.uniform(0.0, 0.7 * scale)) if rng.random() < 0.5 else 0.0
     roll = rng.uniform(0, 1, 4) * [trunk, trunk, feet_roll, feet_roll]
@@ -119,13 +134,17 @@ def draw_wobble(rng: np.random.Generator, scale: float = 1.0, twist: float = 0.0
         swing_rad = float(rng.uniform(0.0, swing))
         swing_hz = float(rng.uniform(0.1, 0.35))
         swing_phase = float(rng.uniform(0.0, 2.0 * math.pi))
+    if not 0.0 <= facing <= math.pi:
+        raise ValueError(f"facing must be within [0, pi] rad, got {facing}")
+    facing_rad = float(rng.uniform(-facing, facing)) if facing > 0.0 else 0.0
     return WobbleDraw(
         roll_rad=tuple(float(v) for v in roll), pitch_rad=tuple(float(v) for v in pitch),
         frequency_hz=tuple(float(v) for v in frequency),
         phase_rad=tuple((float(a), float(b)) for a, b in phase),
         bend_rad=bend, bend_hz=bend_hz, yaw_rad=tuple(float(v) for v in yaw),
         yaw_phase_rad=tuple(float(v) for v in yaw_phase), pelvis_bend_share=min(share, 1.0),
-        swing_rad=swing_rad, swing_hz=swing_hz, swing_phase_rad=swing_phase)
+        swing_rad=swing_rad, swing_hz=swing_hz, swing_phase_rad=swing_phase,
+        facing_rad=facing_rad)
 
 
 class ReferenceWobble:
@@ -134,7 +153,8 @@ class ReferenceWobble:
     `tracker_poses(t)` returns positions (7, 3) [m] and quats (7, 4) (w, x, y, z) in the world
     frame; rows `WOBBLING` are turned by R_h R_w R_h^T, R_h the operator's heading (the pelvis
     segment's yaw) and R_w the yaw (about z), roll (about x) then pitch (about y) of the draw
-    at `t`; then every row turns by the swing about the vertical through the pelvis.
+    at `t`; then every row turns by the swing and the facing about the vertical through the
+    pelvis.
     """
 
     def __init__(self, operator, draw: WobbleDraw) -> None:
@@ -153,15 +173,21 @@ class ReferenceWobble:
         return self._fade(t) * angles
 
     def swing(self, t: float) -> float:
-        """The whole operator's turn about the vertical at time `t` [rad]."""
+        """The whole operator's turn about the vertical at time `t` [rad]: swing and facing."""
         d = self.draw
-        return self._fade(t) * d.swing_rad * math.sin(2.0 * math.pi * d.swing_hz * t
-                                                       + d.swing_phase_rad)
+        swing = self._fade(t) * d.swing_rad * math.sin(2.0 * math.pi * d.swing_hz * t
+                                                        + d.swing_phase_rad)
+        if d.facing_rad == 0.0:
+            return swing
+        turn_s = max(d.fade_s, FACING_TURN_S_PER_RAD * abs(d.facing_rad))
+        return swing + self._fade(t, turn_s) * d.facing_rad
 
-    def _fade(self, t: float) -> float:
-        """0 until the calibration hold and blend end, then up to 1 over `fade_s`."""
+    def _fade(self, t: float, fade_s: float | None = None) -> float:
+        """0 until the calibration hold and blend end, then up to 1 over `fade_s` (None: the
+        draw's)."""
         m = self.motion
-        return float(minimum_jerk((t - m.calibration_s - m.blend_s) / self.draw.fade_s))
+        length = self.draw.fade_s if fade_s is None else fade_s
+        return float(minimum_jerk((t - m.calibration_s - m.blend_s) / length))
 
     def tracker_poses(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         positions, segments = self.operator.body_poses(t)

@@ -154,3 +154,49 @@ def test_a_swing_turns_the_whole_operator_about_the_vertical_through_its_pelvis(
         WobbleDraw(swing_rad=2.0)
     with pytest.raises(ValueError, match="reference_swing"):
         RandomisationCfg(reference_swing=2.0)
+
+
+def test_a_facing_turns_a_walk_into_a_walk_backwards_at_the_documented_rate():
+    operator = SyntheticOperator(motion=MotionCfg(motion="walk"))
+    facing = -math.pi
+    wobbled = ReferenceWobble(operator, WobbleDraw(facing_rad=facing))
+    start = operator.motion.calibration_s + operator.motion.blend_s
+    turn_s = 1.25 * math.pi  # FACING_TURN_S_PER_RAD |facing|, longer than the 1 s fade
+
+    def walking_along_facing(poses, t: float) -> float:
+        """Pelvis velocity (central difference) along the pelvis tracker's x axis [m/s]."""
+        (ahead, _), (behind, _), (_, q) = poses(t + 0.05), poses(t - 0.05), poses(t)
+        forward = quat_apply(q[0], [1.0, 0.0, 0.0])
+        return float(forward[:2] @ ((ahead[0] - behind[0]) / 0.1)[:2])
+
+    later = start + turn_s + 3.0
+    assert walking_along_facing(operator.tracker_poses, later) > 0.2  # the walk: forwards
+    assert walking_along_facing(wobbled.tracker_poses, later) < -0.2  # faced: backwards
+    np.testing.assert_allclose(wobbled.tracker_poses(later)[0][0],
+                               operator.tracker_poses(later)[0][0], atol=1e-12)  # same path
+    # Halfway through the turn-in: the minimum-jerk profile 10u³ - 15u⁴ + 6u⁵ of the angle.
+    for u in (0.25, 0.5, 0.8):
+        t = start + u * turn_s
+        expected = facing * (10 * u**3 - 15 * u**4 + 6 * u**5)
+        (_, q), (_, q0) = wobbled.tracker_poses(t), operator.tracker_poses(t)
+        axis, angle = _turn(q[2], q0[2])
+        assert angle * axis[2] == pytest.approx(expected, abs=1e-6)
+    # Drawn uniform within ±facing; without one, the draw and the generator are unchanged.
+    draws = [draw_wobble(np.random.default_rng(k), 1.5, 1.5, 1.2, facing=3.0) for k in range(200)]
+    angles = np.array([d.facing_rad for d in draws])
+    assert np.abs(angles).max() <= 3.0 and angles.min() < -2.5 and angles.max() > 2.5
+    plain_rng, faced_rng = np.random.default_rng(9), np.random.default_rng(9)
+    plain = draw_wobble(plain_rng, 1.5, 1.5, 1.2)
+    assert draw_wobble(faced_rng, 1.5, 1.5, 1.2, facing=0.0) == plain
+    assert plain_rng.random() == faced_rng.random() and plain.facing_rad == 0.0
+    assert draws[9].swing_rad == plain.swing_rad and draws[9].yaw_rad == plain.yaw_rad
+    with pytest.raises(ValueError, match="facing_rad"):
+        WobbleDraw(facing_rad=4.0)
+    with pytest.raises(ValueError, match="facing"):
+        draw_wobble(np.random.default_rng(0), facing=-1.0)
+    with pytest.raises(ValueError, match="reference_facing"):
+        RandomisationCfg(reference_facing=3.5)
+    # A facing alone is a wobble of its own.
+    source = MotionSource("walk", "synthetic")
+    assert isinstance(source.operator(np.random.default_rng(1), wobble=0.0, facing=1.0),
+                      ReferenceWobble)
