@@ -277,14 +277,16 @@ def test_every_cause_then_a_flood_over_zenoh(server, fuzzer):
     assert health.rejected == {}
     # The robot is still tracking. On a 2-core machine the flood can starve the operator's own
     # stream past the staleness threshold now and then (seen once in ~10 runs); then the only
-    # allowed outcome is the safe hold, and tracking comes back when the operator resumes.
+    # allowed outcome is the safe hold, and tracking comes back when the operator resumes. A
+    # damped robot sags away from the operator's pose, so the engage gate may refuse a plain
+    # Resume (0.59 m hand gap in one CI run): resume confirmed, and let the 2 s soft engage end.
     held = loop.safety.holds - holds
     print(f"safe holds from the recording's start to the flood's end: {held}")
     if held:
         assert loop.snapshot.safety in ("hold", "damped")
-        loop.submit(cmd.Resume()).result(10.0)
+        loop.submit(cmd.Resume(confirm=True)).result(10.0)
         assert wait_until(lambda: loop.snapshot.safety == "running", 10.0)
-        time.sleep(1.0)
+        time.sleep(loop.cfg.engage_s + 1.0)
     assert loop.snapshot.safety == "running"
     assert _tracking_error_m(server) < 0.15
     # No block: the loop never stopped for a second (the FIFO replay of issue 15 stopped it for
