@@ -413,11 +413,13 @@ def test_concurrent_valid_and_invalid_commands(api):
     for key in ("episodes", "source", "policy", "motion", "recording"):
         assert after[key] == before[key], key
     # Running, or held only because the in-process stream went stale while 16 clients kept both
-    # cores busy (the safe hold doing its job, as in one CI run on a slow VM); never damped or
-    # held for anything a command did.
+    # cores busy (the safe hold doing its job, as in one CI run on a slow VM; under two CI runs
+    # at once the hold outlasted its timeout and went on to damped, for the same reason); never
+    # held or damped for anything a command did.
     status = api.client.get("/api/status").json()
     assert status["safety"] == "running" or (
-        status["safety"] == "hold" and "stale" in status["safety_reason"]), status["safety_reason"]
+        status["safety"] in ("hold", "damped") and "stale" in status["safety_reason"]), \
+        status["safety_reason"]
     api.client.post("/api/tuning", json={"eta": 0.9, "eta_indirect": 0.0}).raise_for_status()
 
 
