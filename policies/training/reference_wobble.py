@@ -177,8 +177,6 @@ class ReferenceWobble:
         d = self.draw
         swing = self._fade(t) * d.swing_rad * math.sin(2.0 * math.pi * d.swing_hz * t
                                                         + d.swing_phase_rad)
-        if d.facing_rad == 0.0:
-            return swing
         turn_s = max(d.fade_s, FACING_TURN_S_PER_RAD * abs(d.facing_rad))
         return swing + self._fade(t, turn_s) * d.facing_rad
 
