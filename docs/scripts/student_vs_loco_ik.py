@@ -1,24 +1,25 @@
 """The shipped student against `loco-ik` on the same motions, in the same loop (issue 17, item 3).
 
-Each synthetic motion with its default parameters (`pace`: back and forth over 3 m at up to
-1.4 m/s) and each named OMOMO clip (played forwards, then backwards, and so on: a long run on a
-short real recording without a jump), streamed at 120 Hz into the server's loop in lock-step
-exactly as training evaluates (`policies.training.rollout.make_loop`: dt_sim 5 ms, 50 Hz, η 0.9,
-ω_n 10, free base), once with `student[:PATH]` and once with `loco-ik`. Per run: whether the
-pelvis stayed above 0.6 m, its lowest height, pelvis E_pos, hands E_l_pos and E_l_rot (means
-over the teleoperated ticks), and the policy stage's p50 / p99 [ms]. `loco-ik-before` is
-`loco-ik` with its command clips and yaw gain as they were before issue 17 (`LOCO_IK_BEFORE`).
-`--wobble S` plays the synthetic motions with the training's reference wobble of scale S
-(`policies.training.reference_wobble`: the pelvis, torso and feet roll and pitch as a person's
-do; `--twist T` also turns them about the vertical, leans the torso and deepens the pelvis's
-bend, `--swing A` swings the whole operator about the vertical by up to A rad, `--facing F`
-turns it to a constant angle within ±F rad of the way it moves: walks backwards), drawn from
-`--wobble-seed` plus the motion's index, the same for every policy.
+Each synthetic motion with its default parameters (`pace`: back and forth over 3 m at up to 1.4
+m/s) and each named real clip (OMOMO or DeepMimic; played forwards, then backwards, and so on: a
+long run on a short real recording without a jump), streamed at 120 Hz into the server's loop in
+lock-step exactly as training evaluates (`policies.training.rollout.make_loop`: dt_sim 5 ms, 50 Hz,
+η 0.9, ω_n 10, free base), once with `student[:PATH]` and once with `loco-ik`. Per run: whether the
+pelvis stayed above 0.6 m, its lowest height, pelvis E_pos, hands E_l_pos and E_l_rot (means over
+the teleoperated ticks), and the policy stage's p50 / p99 [ms]. `loco-ik-before` is `loco-ik` with
+its command clips and yaw gain as they were before issue 17 (`LOCO_IK_BEFORE`). `--wobble S` plays
+the synthetic motions with the training's reference wobble of scale S
+(`policies.training.reference_wobble`: the pelvis, torso and feet roll and pitch as a person's do;
+`--twist T` also turns them about the vertical, leans the torso and deepens the pelvis's bend,
+`--swing A` swings the whole operator about the vertical by up to A rad, `--facing F` turns it to a
+constant angle within ±F rad of the way it moves: walks backwards, `--limbs L` moves the arms about
+the shoulders and kicks the feet), drawn from `--wobble-seed` plus the motion's index, the same for
+every policy.
 
     python docs/scripts/student_vs_loco_ik.py [--student FILE] [--seconds 30] \
         [--motions walk pace] [--clips sub10_largebox_049] \
         [--policies student loco-ik loco-ik-before] [--wobble 1.5] [--twist 1.5] [--swing 1.2] \
-        [--facing 3.14] [--json OUT]
+        [--facing 3.14] [--limbs 1] [--json OUT]
 """
 
 from __future__ import annotations
@@ -27,12 +28,12 @@ import argparse
 import json
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 
 from controller import tracking_errors
 from policies.training.config import TrainCfg
+from policies.training.motions import ROOT, clip_files
 from policies.training.reference_wobble import ReferenceWobble, draw_wobble
 from policies.training.rollout import STREAM_HZ, make_loop
 from server.bench.floor_bench import ClipOperator
@@ -46,18 +47,19 @@ LOCO_IK_BEFORE = {"max_forward_mps": 0.8, "max_yaw_rate": 1.0, "yaw_gain": 1.0}
 
 def run(policy: str, motion: str, seconds: float, cfg: TrainCfg, wobble: float = 0.0,
         wobble_seed: int = 0, twist: float = 0.0, swing: float = 0.0,
-        facing: float = 0.0) -> dict:
+        facing: float = 0.0, limbs: float = 0.0) -> dict:
     before = policy == "loco-ik-before"
     if before:
         policy = "loco-ik"
     operator: object
     if motion in MOTIONS:
         operator = SyntheticOperator(motion=MotionCfg(motion=motion))
-        if max(wobble, twist, swing, facing) > 0.0:
+        if max(wobble, twist, swing, facing, limbs) > 0.0:
             rng = np.random.default_rng(wobble_seed + MOTIONS.index(motion))
-            operator = ReferenceWobble(operator, draw_wobble(rng, wobble, twist, swing, facing))
-    else:  # a clip: data/clips/<name>.pt
-        operator = ClipOperator(Path(cfg.clip_dir) / f"{motion}.pt", ping_pong=True)
+            operator = ReferenceWobble(operator, draw_wobble(rng, wobble, twist, swing, facing,
+                                                             limbs))
+    else:  # a clip: data/clips/<name>.pt or .npz
+        operator = ClipOperator(clip_files(ROOT / cfg.clip_dir)[motion], ping_pong=True)
     loop = make_loop(cfg, SyntheticStream(operator, source="synthetic", rate_hz=STREAM_HZ),
                      policy=policy)
     if before:
@@ -80,6 +82,7 @@ def run(policy: str, motion: str, seconds: float, cfg: TrainCfg, wobble: float =
            "twist": twist if motion in MOTIONS else 0.0,
            "swing": swing if motion in MOTIONS else 0.0,
            "facing": facing if motion in MOTIONS else 0.0,
+           "limbs": limbs if motion in MOTIONS else 0.0,
            "wall_s": round(wall, 1)}
     if tracked:
         p, q, tp, tq = (np.array([getattr(r, k) for r in tracked]) for k in (
@@ -104,7 +107,8 @@ def main() -> int:
     parser.add_argument("--seconds", type=float, default=30.0)
     parser.add_argument("--motions", nargs="*", default=list(MOTIONS), choices=list(MOTIONS))
     parser.add_argument("--clips", nargs="*", default=[],
-                        help="OMOMO clips in data/clips/ (docs/scripts/clip_through_bridge.py)")
+                        help="clips in data/clips/: OMOMO (docs/scripts/clip_through_bridge.py), "
+                        "DeepMimic (docs/scripts/deepmimic_clips.py)")
     parser.add_argument("--policies", nargs="+", default=["student", "loco-ik"],
                         choices=["student", "loco-ik", "loco-ik-before"])
     parser.add_argument("--wobble", type=float, default=0.0,
@@ -116,20 +120,23 @@ def main() -> int:
                         help="the wobble's largest swing [rad] (draw_wobble's swing)")
     parser.add_argument("--facing", type=float, default=0.0,
                         help="the wobble's largest constant turn [rad] (draw_wobble's facing)")
+    parser.add_argument("--limbs", type=float, default=0.0,
+                        help="the wobble's arm and foot moves, scale in [0, 1] (draw_limbs)")
     parser.add_argument("--json", default="-")
     args = parser.parse_args()
     cfg = TrainCfg()
-    missing = [c for c in args.clips if not (Path(cfg.clip_dir) / f"{c}.pt").is_file()]
+    missing = [c for c in args.clips if c not in clip_files(ROOT / cfg.clip_dir)]
     if missing:
         parser.error(f"no clip {', '.join(missing)} in {cfg.clip_dir}/: fetch the clips with "
-                     "docs/scripts/clip_through_bridge.py")
+                     "docs/scripts/clip_through_bridge.py (OMOMO) or "
+                     "docs/scripts/deepmimic_clips.py (DeepMimic)")
     student = "student" if args.student is None else f"student:{args.student}"
     policies = [student if p == "student" else p for p in args.policies]
     rows = []
     for motion in [*args.motions, *args.clips]:
         for policy in policies:
             rows.append(run(policy, motion, args.seconds, cfg, args.wobble, args.wobble_seed,
-                            args.twist, args.swing, args.facing))
+                            args.twist, args.swing, args.facing, args.limbs))
             print(json.dumps(rows[-1]), file=sys.stderr, flush=True)
     text = json.dumps({"script": "docs/scripts/student_vs_loco_ik.py", "seconds": args.seconds,
                        "student": args.student or "policies/checkpoints/student.onnx",

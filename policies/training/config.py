@@ -19,6 +19,11 @@ __all__ = ["QuickTrainCfg", "RandomisationCfg", "TrainCfg", "quick_cfg"]
 ALL_SYNTHETIC: tuple[str, ...] = tuple(MOTIONS)
 
 
+#: The DeepMimic clips of docs/scripts/deepmimic_clips.py: held out by default, never trained on.
+DEEPMIMIC_CLIPS: tuple[str, ...] = ("deepmimic_walk", "deepmimic_dance_a", "deepmimic_dance_b",
+                                    "deepmimic_punch", "deepmimic_kick", "deepmimic_spin")
+
+
 @dataclass(kw_only=True)
 class RandomisationCfg:
     """Light domain randomisation, drawn afresh for every episode.
@@ -55,6 +60,10 @@ class RandomisationCfg:
             it moves (`draw_wobble`'s `facing`, uniform in ±this, turned in after calibration
             at up to 1.5 rad/s) [rad, at most π]: a walk becomes a walk backwards or
             sideways. 0: none; π, the default, trained the shipped student.
+        reference_limbs: Scale in [0, 1] of the hands' and feet's moves off the synthetic
+            motion (`draw_wobble`'s `limbs`, `draw_limbs`: arms turned about the shoulders down
+            to hanging and up above the head, elbows bent, hands rolled, feet kicking up to
+            0.9 m at 1). 0, the default: none (the shipped student was trained without).
     """
 
     mass_scale: float = 0.05
@@ -71,6 +80,7 @@ class RandomisationCfg:
     reference_twist: float = 1.5
     reference_swing: float = 1.2
     reference_facing: float = math.pi
+    reference_limbs: float = 0.0
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.reference_wobble <= 1.6:
@@ -85,6 +95,9 @@ class RandomisationCfg:
         if not 0.0 <= self.reference_facing <= math.pi:
             raise ValueError(f"reference_facing must be within [0, pi] rad, got "
                              f"{self.reference_facing}")
+        if not 0.0 <= self.reference_limbs <= 1.0:
+            raise ValueError(f"reference_limbs must be within [0, 1], got "
+                             f"{self.reference_limbs}")
         for name in ("mass_scale", "friction_scale"):
             if not 0.0 <= getattr(self, name) < 1.0:
                 raise ValueError(f"{name} must be within [0, 1), got {getattr(self, name)}")
@@ -176,7 +189,7 @@ class TrainCfg:
     motions: tuple[str, ...] = ALL_SYNTHETIC
     clips: tuple[str, ...] | None = None
     clip_variants: int = 3
-    held_out_clips: tuple[str, ...] = ("sub10_largebox_049",)
+    held_out_clips: tuple[str, ...] = ("sub10_largebox_049", *DEEPMIMIC_CLIPS)
     clip_dir: str = "data/clips"
     episode_s: float = 20.0
     epochs: int = 4

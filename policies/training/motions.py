@@ -25,7 +25,10 @@ from policies.training.clip_variants import ClipVariant, draw_variant
 from policies.training.reference_wobble import ReferenceWobble, draw_wobble
 from server.operators.synthetic_operator import MOTIONS, HumanBody, MotionCfg, SyntheticOperator
 
-__all__ = ["ClipSplit", "MotionSource", "split_clips", "synthetic_operator"]
+__all__ = ["ClipSplit", "MotionSource", "clip_files", "split_clips", "synthetic_operator"]
+
+#: The clip formats `server.bench.floor_bench.ClipOperator` plays.
+CLIP_SUFFIXES = (".pt", ".npz")
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -46,10 +49,11 @@ class MotionSource:
 
     def operator(self, rng: np.random.Generator | None, body_height_m=(1.55, 1.90),
                  wobble: float = 0.0, twist: float = 0.0, swing: float = 0.0,
-                 facing: float = 0.0):
+                 facing: float = 0.0, limbs: float = 0.0):
         """An operator for one episode; `rng` None plays the motion's defaults (evaluation: a
         clip as captured, once), else one drawn from it (a clip: a `ClipVariant`; a synthetic
-        motion with `wobble`, `twist`, `swing` or `facing` > 0: a `ReferenceWobble` of them)."""
+        motion with `wobble`, `twist`, `swing`, `facing` or `limbs` > 0: a `ReferenceWobble`
+        of them)."""
         if self.kind == "clip":
             from server.bench.floor_bench import ClipOperator
 
@@ -61,9 +65,9 @@ class MotionSource:
             clip.start_at(draw.start_s)
             return ClipVariant(clip, draw)
         operator = synthetic_operator(self.name, rng, body_height_m)
-        if rng is None or max(wobble, twist, swing, facing) <= 0.0:
+        if rng is None or max(wobble, twist, swing, facing, limbs) <= 0.0:
             return operator
-        return ReferenceWobble(operator, draw_wobble(rng, wobble, twist, swing, facing))
+        return ReferenceWobble(operator, draw_wobble(rng, wobble, twist, swing, facing, limbs))
 
     def duration_s(self, operator, episode_s: float) -> float:
         """How long an episode of it lasts [s]: `episode_s`; a clip played once its own
@@ -118,9 +122,29 @@ class ClipSplit:
                 "held_out": [c.name for c in self.held_out], "missing": list(self.missing)}
 
 
+def clip_files(folder: Path) -> dict[str, Path]:
+    """Clip name -> file, for every clip in `folder` (none if it does not exist).
+
+    Raises:
+        ValueError: Two files of one name (`a.pt` and `a.npz`).
+    """
+    found: dict[str, Path] = {}
+    if not folder.is_dir():
+        return found
+    for path in sorted(folder.iterdir()):
+        if path.suffix not in CLIP_SUFFIXES or path.name.endswith(".partial.npz"):
+            continue
+        if path.stem in found:
+            raise ValueError(f"two clips named {path.stem!r} in {folder}: "
+                             f"{found[path.stem].name} and {path.name}")
+        found[path.stem] = path
+    return found
+
+
 def split_clips(clip_dir: str | Path, clips: tuple[str, ...] | None,
                 held_out: tuple[str, ...]) -> ClipSplit:
-    """The clips of `clip_dir` (OMOMO .pt tensors), split into trained and held out.
+    """The clips of `clip_dir` (OMOMO `.pt` tensors and six-link `.npz` files, such as the
+    DeepMimic clips of `server.operators.deepmimic`), split into trained and held out.
 
     Args:
         clip_dir: The folder (relative paths are from the repository root).
@@ -132,7 +156,7 @@ def split_clips(clip_dir: str | Path, clips: tuple[str, ...] | None,
     """
     folder = Path(clip_dir)
     folder = folder if folder.is_absolute() else ROOT / folder
-    found = {p.stem: p for p in sorted(folder.glob("*.pt"))} if folder.is_dir() else {}
+    found = clip_files(folder)
     both = sorted(set(clips or ()) & set(held_out))
     if both:
         raise ValueError(f"clips {both} cannot be both trained on and held out")

@@ -69,13 +69,15 @@ _HOLD_S, _MOVE_S = 3.0, 1.5
 
 
 class ClipOperator:
-    """An OMOMO clip as an operator: `tracker_poses(t)` of the six links, like the synthetic one.
+    """A real clip as an operator: `tracker_poses(t)` of the six links, like the synthetic one.
 
-    The calibration pose (built from the first frame) is held until `hold_s`, then the links
+    The calibration pose (built from the clip's first frame) is held until `hold_s`, then the links
     move into the frame at `start_s` by `motion_start_s`, from where the captured motion plays.
 
     Args:
-        path: The clip's .pt file (data/clips/, fetched by docs/scripts/clip_through_bridge.py).
+        path: The clip's file in data/clips/: an OMOMO `.pt` tensor (fetched by
+            docs/scripts/clip_through_bridge.py) or a six-link `.npz` (a DeepMimic clip,
+            docs/scripts/deepmimic_clips.py; `server.operators.deepmimic`).
         ping_pong: After its last frame the clip plays backwards to its first, then forwards
             again, for as long as it is asked (a long run on a short clip, with no jump);
             otherwise it holds its last frame.
@@ -83,21 +85,31 @@ class ClipOperator:
             variant meets a later part of the motion straight after calibrating).
 
     Raises:
-        ValueError: `start_s` outside the captured motion.
+        ValueError: `start_s` outside the captured motion, or a `.npz` that is not a six-link
+            clip.
     """
 
     def __init__(self, path: Path, ping_pong: bool = False, start_s: float = 0.0) -> None:
-        import torch
+        path = Path(path)
+        if path.suffix == ".npz":  # six links already (server/operators/deepmimic.py)
+            from server.operators.deepmimic import read_six_link_clip
 
-        data = torch.load(path, weights_only=True).detach().numpy().astype(float)
-        positions = data[:, 162:318].reshape(-1, 52, 3)
-        quats = quat_from_xyzw(data[:, 383:591].reshape(-1, 52, 4))
-        self._p, self._q = positions[:, list(_SIX)], quats[:, list(_SIX)]
-        self._pose = self._calibration_pose(positions[0])
+            clip = read_six_link_clip(path)
+            self._p, self._q, self._fps = clip.positions, clip.quats, clip.fps
+            self._pose, self._pose_q = clip.calibration_positions, clip.calibration_quats
+        else:
+            import torch
+
+            data = torch.load(path, weights_only=True).detach().numpy().astype(float)
+            positions = data[:, 162:318].reshape(-1, 52, 3)
+            quats = quat_from_xyzw(data[:, 383:591].reshape(-1, 52, 4))
+            self._p, self._q = positions[:, list(_SIX)], quats[:, list(_SIX)]
+            self._pose = self._calibration_pose(positions[0])
+            self._pose_q, self._fps = self._q[0], _FPS
         self.ping_pong = ping_pong
         self.hold_s = _HOLD_S  # the calibration pose is held until here [s], then blended
         self.motion_start_s = _HOLD_S + _MOVE_S  # the captured motion plays from here [s]
-        self.captured_s = (len(positions) - 1) / _FPS  # the captured motion's length [s]
+        self.captured_s = (len(self._p) - 1) / self._fps  # the captured motion's length [s]
         self.start_at(start_s)
 
     def start_at(self, start_s: float) -> None:
@@ -112,7 +124,7 @@ class ClipOperator:
                              "of captured motion")
         self.start_s = float(start_s)
         self.duration_s = self.motion_start_s + self.captured_s - self.start_s
-        self._start_frame = self._frame(self.start_s * _FPS)
+        self._start_frame = self._frame(self.start_s * self._fps)
 
     @staticmethod
     def _calibration_pose(frame: np.ndarray) -> np.ndarray:
@@ -141,12 +153,12 @@ class ClipOperator:
 
     def tracker_poses(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         if t < _HOLD_S:
-            return self._pose, self._q[0]
+            return self._pose, self._pose_q
         if t < self.motion_start_s:
             s = float(minimum_jerk((t - _HOLD_S) / _MOVE_S))
             p, q = self._start_frame
-            return (1 - s) * self._pose + s * p, slerp(self._q[0], q, s)
-        return self._frame((self.start_s + t - self.motion_start_s) * _FPS)
+            return (1 - s) * self._pose + s * p, slerp(self._pose_q, q, s)
+        return self._frame((self.start_s + t - self.motion_start_s) * self._fps)
 
 
 # ------------------------------------------------------------------ one run
