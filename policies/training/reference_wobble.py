@@ -18,6 +18,13 @@ A facing (`draw_wobble(..., facing=F)`) turns the whole operator, after calibrat
 constant angle of up to F rad from the way it moves, so that a walk becomes a walk backwards or
 sideways: the held-out clip's person steps backwards with the box, and the synthetic motions
 only ever walk forwards (`pace` turns round at each end).
+Limbs (`draw_wobble(..., limbs=L)`) move the hands and feet where the synthetic operator never
+puts them: each arm turns about its shoulder from the motion's own pose, down to hanging at the
+side or up above the head and out to the side, the elbow bends, the hand rolls about the
+forearm; each foot tracker now and then rises (a kick) up to 0.9 L m and forwards. The
+DeepMimic clips (`server.operators.deepmimic`: dancing, kicking, walking with swinging arms)
+do all of that; the synthetic motions hold both arms forward at shoulder height and both feet
+on the floor. The expert follows the hands (its arm IK) and reads no foot target.
 Otherwise positions and the hands are the motion's own; the wobble fades in after the
 calibration pose (which the mapping calibrates on).
 """
@@ -32,7 +39,8 @@ import numpy as np
 from controller.engage import minimum_jerk
 from controller.quaternion import quat_conjugate, quat_from_axis_angle, quat_mul, quat_to_matrix
 
-__all__ = ["FACING_TURN_S_PER_RAD", "WobbleDraw", "ReferenceWobble", "draw_wobble"]
+__all__ = ["FACING_TURN_S_PER_RAD", "LimbDraw", "WobbleDraw", "ReferenceWobble",
+           "draw_limbs", "draw_wobble"]
 
 #: Rows of a tracker frame that wobble: pelvis, torso, left foot, right foot.
 WOBBLING = (0, 1, 4, 5)
@@ -40,6 +48,66 @@ WOBBLING = (0, 1, 4, 5)
 #: The facing turns in over this many seconds per radian (at least `fade_s`): a minimum-jerk
 #: turn whose peak rate is 1.875 / 1.25 = 1.5 rad/s, within what the held-out person turns.
 FACING_TURN_S_PER_RAD = 1.25
+
+
+#: An arm's lowering from the motion's own direction stays within these [rad] (+: down).
+ARM_LOWER_RANGE = (-1.2, 1.5)
+
+
+@dataclass(frozen=True)
+class LimbDraw:
+    """How the hands and feet leave the synthetic motion's own (per side: left, right).
+
+    Attributes:
+        lower_rad: (2,) mean turn of each arm about its shoulder's left axis, down from the
+            motion's own direction (+ down; hanging at the side is about +1.5).
+        lower_amp_rad: (2,) amplitude of that turn's oscillation; the sum stays within
+            `ARM_LOWER_RANGE`.
+        out_rad: (2,) mean turn of each arm about the vertical through its shoulder, outwards.
+        out_amp_rad: (2,) its amplitude.
+        bend: (2,) largest share of the shoulder-hand distance an elbow bend takes away, [0, 0.5].
+        roll_rad: (2,) amplitude of each hand's roll about the forearm.
+        frequency_hz: (2,) frequency of each arm's movement [Hz].
+        phase_rad: (2, 4) phases of lowering, outward turn, bend and roll.
+        lift_m: (2,) highest rise of each foot tracker [m]; it rises as max(0, sin)^4 (now and
+            then, briefly, as a kick) and moves forwards by half of it.
+        lift_hz: (2,) frequency of the kicks [Hz].
+        lift_phase_rad: (2,) their phases.
+    """
+
+    lower_rad: tuple[float, ...] = (0.0, 0.0)
+    lower_amp_rad: tuple[float, ...] = (0.0, 0.0)
+    out_rad: tuple[float, ...] = (0.0, 0.0)
+    out_amp_rad: tuple[float, ...] = (0.0, 0.0)
+    bend: tuple[float, ...] = (0.0, 0.0)
+    roll_rad: tuple[float, ...] = (0.0, 0.0)
+    frequency_hz: tuple[float, ...] = (0.3, 0.3)
+    phase_rad: tuple[tuple[float, ...], ...] = ((0.0,) * 4,) * 2
+    lift_m: tuple[float, ...] = (0.0, 0.0)
+    lift_hz: tuple[float, ...] = (0.2, 0.2)
+    lift_phase_rad: tuple[float, ...] = (0.0, 0.0)
+
+    def __post_init__(self) -> None:
+        sizes = {len(v) for v in (self.lower_rad, self.lower_amp_rad, self.out_rad,
+                                  self.out_amp_rad, self.bend, self.roll_rad,
+                                  self.frequency_hz, self.phase_rad, self.lift_m,
+                                  self.lift_hz, self.lift_phase_rad)}
+        if sizes != {2} or {len(p) for p in self.phase_rad} != {4}:
+            raise ValueError("limbs name two sides (left, right), each with four phases")
+        low, high = ARM_LOWER_RANGE
+        for k in range(2):
+            if not (low <= self.lower_rad[k] - abs(self.lower_amp_rad[k])
+                    and self.lower_rad[k] + abs(self.lower_amp_rad[k]) <= high):
+                raise ValueError(f"an arm's lowering must stay within {ARM_LOWER_RANGE} rad, "
+                                 f"got {self.lower_rad[k]} ± {self.lower_amp_rad[k]}")
+            if not abs(self.out_rad[k]) + abs(self.out_amp_rad[k]) <= 1.2:
+                raise ValueError("an arm's outward turn must stay within 1.2 rad")
+            if not 0.0 <= self.bend[k] <= 0.5 or not abs(self.roll_rad[k]) <= 1.5:
+                raise ValueError("bend must be within [0, 0.5] and roll_rad within 1.5 rad")
+            if not 0.0 <= self.lift_m[k] <= 1.0:
+                raise ValueError(f"lift_m must be within [0, 1] m, got {self.lift_m[k]}")
+        if min(*self.frequency_hz, *self.lift_hz) <= 0.0:
+            raise ValueError("frequency_hz and lift_hz must be positive")
 
 
 @dataclass(frozen=True)
@@ -64,6 +132,7 @@ class WobbleDraw:
     facing_rad: A constant turn of the whole operator about the vertical through its pelvis,
         on top of the swing, reached after the calibration hold over
         max(fade_s, FACING_TURN_S_PER_RAD |facing_rad|) seconds; within [-π, π].
+    limbs: How the hands and feet move off the motion's own (None: they do not).
     """
 
     roll_rad: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0)
@@ -80,6 +149,7 @@ class WobbleDraw:
     swing_hz: float = 0.2
     swing_phase_rad: float = 0.0
     facing_rad: float = 0.0
+    limbs: LimbDraw | None = None
 
     def __post_init__(self) -> None:
         if not (len(self.roll_rad) == len(self.pitch_rad) == len(self.frequency_hz)
@@ -102,8 +172,35 @@ class WobbleDraw:
             raise ValueError("frequency_hz, bend_hz and fade_s must be positive")
 
 
+def draw_limbs(rng: np.random.Generator, scale: float) -> LimbDraw:
+    """Limbs of scale `scale` in (0, 1]: per arm a mean lowering uniform in [-0.5, 1.3] scale
+    rad with an amplitude up to 0.5 scale (kept within `ARM_LOWER_RANGE`), an outward turn
+    uniform in [-0.3, 0.6] scale with an amplitude up to 0.3 scale, an elbow bend up to 0.35
+    scale, a roll up to 0.9 scale rad, at 0.1-0.6 Hz; per foot, half of the time, kicks up to
+    0.9 scale m at 0.1-0.4 Hz."""
+    if not 0.0 < scale <= 1.0:
+        raise ValueError(f"limbs must be within (0, 1], got {scale}")
+    low, high = ARM_LOWER_RANGE
+    lower = rng.uniform(-0.5, 1.3, 2) * scale
+    amp = np.minimum(rng.uniform(0.0, 0.5, 2) * scale,
+                     np.minimum(lower - low, high - lower))
+    return LimbDraw(
+        lower_rad=tuple(float(v) for v in lower), lower_amp_rad=tuple(float(v) for v in amp),
+        out_rad=tuple(float(v) for v in rng.uniform(-0.3, 0.6, 2) * scale),
+        out_amp_rad=tuple(float(v) for v in rng.uniform(0.0, 0.3, 2) * scale),
+        bend=tuple(float(v) for v in rng.uniform(0.0, 0.35, 2) * scale),
+        roll_rad=tuple(float(v) for v in rng.uniform(-0.9, 0.9, 2) * scale),
+        frequency_hz=tuple(float(v) for v in rng.uniform(0.1, 0.6, 2)),
+        phase_rad=tuple(tuple(float(v) for v in row)
+                        for row in rng.uniform(0.0, 2.0 * math.pi, (2, 4))),
+        lift_m=tuple(float(v) for v in rng.uniform(0.0, 0.9, 2) * scale
+                     * (rng.random(2) < 0.5)),
+        lift_hz=tuple(float(v) for v in rng.uniform(0.1, 0.4, 2)),
+        lift_phase_rad=tuple(float(v) for v in rng.uniform(0.0, 2.0 * math.pi, 2)))
+
+
 def draw_wobble(rng: np.random.Generator, scale: float = 1.0, twist: float = 0.0,
-                swing: float = 0.0, facing: float = 0.0) -> WobbleDraw:
+                swing: float = 0.0, facing: float = 0.0, limbs: float = 0.0) -> WobbleDraw:
     """A wobble: trunk (pelvis, torso) roll and pitch up to 0.12 rad, feet up to 0.2 rad roll and
     0.5 rad pitch, each amplitude uniform from zero, at 0.3-2 Hz; half of the time a bend of the
     torso up to 0.7 rad at 0.1-0.4 Hz; `scale` multiplies the amplitudes.
@@ -115,7 +212,9 @@ def draw_wobble(rng: np.random.Generator, scale: float = 1.0, twist: float = 0.0
     up to `swing` [rad], at 0.1-0.35 Hz. `facing` > 0 [rad, at most π] turns the operator to a
     constant angle uniform in [-facing, facing]. With `twist`, `swing` and `facing` 0 the draw
     and the generator's state are those of a wobble without them; with `swing` 0, those of a
-    twist without a swing; with `facing` 0, those of the draw without a facing."""
+    twist without a swing; with `facing` 0, those of the draw without a facing. `limbs` > 0
+    (at most 1) adds `draw_limbs(rng, limbs)`; with `limbs` 0 the draw and the generator's
+    state are those of the draw without limbs."""
     trunk, feet_roll, feet_pitch = 0.12 * scale, 0.2 * scale, 0.5 * scale
     bend = float(rng.uniform(0.0, 0.7 * scale)) if rng.random() < 0.5 else 0.0
     roll = rng.uniform(0, 1, 4) * [trunk, trunk, feet_roll, feet_roll]
@@ -137,6 +236,9 @@ def draw_wobble(rng: np.random.Generator, scale: float = 1.0, twist: float = 0.0
     if not 0.0 <= facing <= math.pi:
         raise ValueError(f"facing must be within [0, pi] rad, got {facing}")
     facing_rad = float(rng.uniform(-facing, facing)) if facing > 0.0 else 0.0
+    limb_draw = draw_limbs(rng, limbs) if limbs > 0.0 else None
+    if limbs < 0.0:
+        raise ValueError(f"limbs must be within [0, 1], got {limbs}")
     return WobbleDraw(
         roll_rad=tuple(float(v) for v in roll), pitch_rad=tuple(float(v) for v in pitch),
         frequency_hz=tuple(float(v) for v in frequency),
@@ -144,7 +246,7 @@ def draw_wobble(rng: np.random.Generator, scale: float = 1.0, twist: float = 0.0
         bend_rad=bend, bend_hz=bend_hz, yaw_rad=tuple(float(v) for v in yaw),
         yaw_phase_rad=tuple(float(v) for v in yaw_phase), pelvis_bend_share=min(share, 1.0),
         swing_rad=swing_rad, swing_hz=swing_hz, swing_phase_rad=swing_phase,
-        facing_rad=facing_rad)
+        facing_rad=facing_rad, limbs=limb_draw)
 
 
 class ReferenceWobble:
@@ -153,8 +255,9 @@ class ReferenceWobble:
     `tracker_poses(t)` returns positions (7, 3) [m] and quats (7, 4) (w, x, y, z) in the world
     frame; rows `WOBBLING` are turned by R_h R_w R_h^T, R_h the operator's heading (the pelvis
     segment's yaw) and R_w the yaw (about z), roll (about x) then pitch (about y) of the draw
-    at `t`; then every row turns by the swing and the facing about the vertical through the
-    pelvis.
+    at `t`; the draw's limbs move the hands (rows 2, 3) about their shoulders and lift the foot
+    trackers (rows 4, 5) (`limb_moves`); then every row turns by the swing and the facing about
+    the vertical through the pelvis.
     """
 
     def __init__(self, operator, draw: WobbleDraw) -> None:
@@ -199,6 +302,8 @@ class ReferenceWobble:
         local = quat_mul(yaw, quat_mul(roll, pitch))
         turn = quat_mul(quat_mul(heading, local), quat_conjugate(heading))
         quats[list(WOBBLING)] = quat_mul(turn, quats[list(WOBBLING)])
+        if self.draw.limbs is not None:
+            positions, quats = self._move_limbs(t, positions, quats, heading)
         swing = self.swing(t)
         if swing != 0.0:
             swing_q = quat_from_axis_angle(np.array([0.0, 0.0, 1.0]), swing)
@@ -210,3 +315,42 @@ class ReferenceWobble:
     def link_poses(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         positions, quats = self.tracker_poses(t)
         return positions[:6], quats[:6]
+
+    def limb_moves(self, t: float) -> dict[str, np.ndarray]:
+        """The limbs' state at `t`, faded in: per side (left, right) the arm's lowering,
+        outward turn [rad], the kept share of the shoulder-hand distance, the hand's roll
+        [rad] and the foot's lift [m], each (2,)."""
+        d = self.draw.limbs
+        assert d is not None
+        fade = self._fade(t)
+        w = 2.0 * math.pi * np.asarray(d.frequency_hz) * t
+        phase = np.asarray(d.phase_rad)
+        lower = np.asarray(d.lower_rad) + np.asarray(d.lower_amp_rad) * np.sin(w + phase[:, 0])
+        out = np.asarray(d.out_rad) + np.asarray(d.out_amp_rad) * np.sin(0.7 * w + phase[:, 1])
+        keep = 1.0 - np.asarray(d.bend) * 0.5 * (1.0 - np.cos(1.3 * w + phase[:, 2]))
+        roll = np.asarray(d.roll_rad) * np.sin(0.9 * w + phase[:, 3])
+        kick = np.maximum(0.0, np.sin(2.0 * math.pi * np.asarray(d.lift_hz) * t
+                                      + np.asarray(d.lift_phase_rad))) ** 4
+        return {"lower": fade * lower, "out": fade * out, "keep": 1.0 - fade * (1.0 - keep),
+                "roll": fade * roll, "lift": fade * np.asarray(d.lift_m) * kick}
+
+    def _move_limbs(self, t: float, positions: np.ndarray, quats: np.ndarray,
+                    heading: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Hands turned about their shoulders, feet lifted (`limb_moves`), in the heading
+        frame: R_h Rz(±out) Ry(lower) Rx(roll) R_h^T on the hand's orientation, and on its
+        offset from the shoulder (without the roll) scaled by the kept share."""
+        moves, body = self.limb_moves(t), self.body
+        r_h = quat_to_matrix(heading)
+        positions, quats = positions.copy(), quats.copy()
+        for k, side in enumerate((1.0, -1.0)):
+            shoulder = positions[0] + r_h @ [0.0, side * body.shoulder_half_width_m,
+                                             body.shoulder_height_m - body.pelvis_height_m]
+            arm = quat_mul(quat_from_axis_angle(np.array([0.0, 0.0, 1.0]), side * moves["out"][k]),
+                           quat_from_axis_angle(np.array([0.0, 1.0, 0.0]), moves["lower"][k]))
+            offset = r_h.T @ (positions[2 + k] - shoulder)
+            positions[2 + k] = shoulder + r_h @ (moves["keep"][k] * quat_to_matrix(arm) @ offset)
+            turn = quat_mul(arm, quat_from_axis_angle(np.array([1.0, 0.0, 0.0]), moves["roll"][k]))
+            quats[2 + k] = quat_mul(quat_mul(quat_mul(heading, turn), quat_conjugate(heading)),
+                                    quats[2 + k])
+            positions[4 + k] += moves["lift"][k] * (r_h @ [0.5, 0.0, 1.0])
+        return positions, quats

@@ -178,7 +178,8 @@ class Episodes:
         cfg, dr = self.cfg, self.cfg.randomisation
         operator = source.operator(rng if randomise else None, dr.body_height_m,
                                    dr.reference_wobble, dr.reference_twist,
-                                   dr.reference_swing, dr.reference_facing)
+                                   dr.reference_swing, dr.reference_facing,
+                                   dr.reference_limbs)
         duration = source.duration_s(operator, cfg.episode_s)
         stream: SyntheticStream | DelayedStream = SyntheticStream(operator, source="synthetic",
                                                                   rate_hz=STREAM_HZ)

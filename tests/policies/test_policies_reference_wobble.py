@@ -15,7 +15,12 @@ import pytest
 from controller.quaternion import quat_apply, quat_conjugate, quat_mul, quat_to_axis_angle
 from policies.training.config import RandomisationCfg
 from policies.training.motions import MotionSource
-from policies.training.reference_wobble import ReferenceWobble, WobbleDraw, draw_wobble
+from policies.training.reference_wobble import (
+    LimbDraw,
+    ReferenceWobble,
+    WobbleDraw,
+    draw_wobble,
+)
 from server.operators.synthetic_operator import MotionCfg, SyntheticOperator
 
 
@@ -200,3 +205,73 @@ def test_a_facing_turns_a_walk_into_a_walk_backwards_at_the_documented_rate():
     source = MotionSource("walk", "synthetic")
     assert isinstance(source.operator(np.random.default_rng(1), wobble=0.0, facing=1.0),
                       ReferenceWobble)
+
+
+def test_limbs_lower_an_arm_about_its_shoulder_roll_its_hand_and_kick_a_foot():
+    """Expected values from the geometry of a straight arm, not from the wobble's code: a
+    `calibration` operator holds both arms straight forward at shoulder height, so an arm
+    lowered by θ puts the hand L sin θ below the shoulder and L cos θ ahead of it; the hand's
+    orientation turns by θ (and its roll) about the heading's left axis; a kick at its peak
+    lifts the foot by its height and moves it half as far forwards."""
+    operator = SyntheticOperator(motion=MotionCfg(motion="calibration", start_yaw=0.7))
+    body = operator.body
+    limbs = LimbDraw(lower_rad=(0.8, 0.0), out_rad=(0.0, 0.0), roll_rad=(0.0, 0.5),
+                     phase_rad=((0.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0, math.pi / 2)),
+                     frequency_hz=(0.3, 0.25), lift_m=(0.0, 0.6), lift_hz=(0.25, 0.25),
+                     lift_phase_rad=(0.0, 0.0))
+    moved = ReferenceWobble(operator, WobbleDraw(limbs=limbs))
+    calm = operator.motion.calibration_s + operator.motion.blend_s
+    for t in (0.5, calm - 0.01):  # calibration and blend: the operator's own poses
+        for got, want in zip(moved.tracker_poses(t), operator.tracker_poses(t), strict=True):
+            np.testing.assert_allclose(got, want, atol=1e-12)
+    t = 9.0  # faded in; the right hand's roll sin(0.9·2π·0.25·t + π/2), the kick at its peak
+    (p, q), (p0, q0) = moved.tracker_poses(t), operator.tracker_poses(t)
+    forward = np.array([math.cos(0.7), math.sin(0.7), 0.0])
+    left = np.array([-math.sin(0.7), math.cos(0.7), 0.0])
+    left_shoulder_z = p0[2, 2]  # the arm is level at calibration
+    lowered = p[2] - p0[2]
+    assert p[2, 2] == pytest.approx(left_shoulder_z - body.arm_length_m * math.sin(0.8),
+                                    abs=1e-9)
+    assert np.dot(lowered, forward) == pytest.approx(
+        -body.arm_length_m * (1.0 - math.cos(0.8)), abs=1e-9)
+    assert np.dot(lowered, left) == pytest.approx(0.0, abs=1e-9)
+    axis, angle = _turn(q[2], q0[2])
+    assert abs(angle) == pytest.approx(0.8, abs=1e-9)
+    np.testing.assert_allclose(axis * np.sign(angle), left, atol=1e-9)  # down: + about left
+    # The right arm stays where it was; its hand rolls about the forearm (the heading's
+    # forward axis) by 0.5 sin(0.9 ω t + π/2).
+    np.testing.assert_allclose(p[3], p0[3], atol=1e-12)
+    roll = 0.5 * math.sin(0.9 * 2.0 * math.pi * 0.25 * t + math.pi / 2)
+    axis, angle = _turn(q[3], q0[3])
+    assert abs(angle) == pytest.approx(abs(roll), abs=1e-9)
+    np.testing.assert_allclose(axis * np.sign(angle) * np.sign(roll), forward, atol=1e-9)
+    # The right foot's kick: max(0, sin(2π 0.25 t))^4 = 1 at t = 9 s.
+    np.testing.assert_allclose(p[5] - p0[5], 0.6 * (0.5 * forward + [0.0, 0.0, 1.0]),
+                               atol=1e-9)
+    np.testing.assert_allclose(p[4], p0[4], atol=1e-12)  # no kick drawn on the left
+    np.testing.assert_allclose(p[[0, 1]], p0[[0, 1]], atol=1e-12)  # trunk: its own
+
+
+def test_limb_draws_stay_in_bounds_and_a_draw_without_limbs_is_unchanged():
+    draws = [draw_wobble(np.random.default_rng(k), 1.5, 1.5, 1.2, 3.0, limbs=1.0).limbs
+             for k in range(200)]
+    lowest = min(d.lower_rad[k] - d.lower_amp_rad[k] for d in draws for k in range(2))
+    highest = max(d.lower_rad[k] + d.lower_amp_rad[k] for d in draws for k in range(2))
+    assert -1.2 <= lowest < -0.3 and 1.1 < highest <= 1.5  # from raised to hanging
+    assert max(max(d.lift_m) for d in draws) > 0.7
+    assert sum(max(d.lift_m) == 0.0 for d in draws) > 30  # half of the feet do not kick
+    plain_rng, limbs_rng = np.random.default_rng(5), np.random.default_rng(5)
+    plain = draw_wobble(plain_rng, 1.5, 1.5, 1.2, 3.0)
+    assert draw_wobble(limbs_rng, 1.5, 1.5, 1.2, 3.0, limbs=0.0) == plain
+    assert plain.limbs is None and plain_rng.random() == limbs_rng.random()
+    with pytest.raises(ValueError, match="limbs"):
+        draw_wobble(np.random.default_rng(0), limbs=1.5)
+    with pytest.raises(ValueError, match="lowering"):
+        LimbDraw(lower_rad=(1.4, 0.0), lower_amp_rad=(0.3, 0.0))
+    with pytest.raises(ValueError, match="lift_m"):
+        LimbDraw(lift_m=(1.5, 0.0))
+    with pytest.raises(ValueError, match="reference_limbs"):
+        RandomisationCfg(reference_limbs=2.0)
+    source = MotionSource("walk", "synthetic")
+    operator = source.operator(np.random.default_rng(1), wobble=0.0, limbs=0.5)
+    assert isinstance(operator, ReferenceWobble) and operator.draw.limbs is not None
