@@ -80,7 +80,21 @@ def latency_tracking_markdown(status: Mapping) -> str:
         f"| missed deadlines | {status.get('deadline_misses', 0)} "
         f"(stalls {status.get('stalls', 0)}, ticks {status.get('ticks', 0)}) |",
         f"| scheduling | {scheduling_text(status.get('scheduling'))} |",
+        *([f"| student inputs | {policy_inputs_text(status['policy_inputs'])} |"]
+          if status.get("policy_inputs") else []),
     ])
+
+
+def policy_inputs_text(inputs: Mapping) -> str:
+    """A learned policy's inputs against its training (`policies/input_range.py`): "like
+    training (median 3.1σ)", or a warning naming the input furthest out."""
+    median = inputs.get("median_z")
+    if not _finite(median):
+        return "–"
+    if not inputs.get("unlike_training"):
+        return f"like training (median {median:.1f}σ)"
+    return (f"⚠ **unlike training** (median {median:.1f}σ; furthest: {inputs.get('worst_input')}"
+            f" at {inputs.get('worst_z', 0.0):.0f}σ): a move it was not trained on, it may fall")
 
 
 def scheduling_text(scheduling: Mapping | None) -> str:

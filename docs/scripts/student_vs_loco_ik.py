@@ -84,6 +84,9 @@ def run(policy: str, motion: str, seconds: float, cfg: TrainCfg, wobble: float =
            "facing": facing if motion in MOTIONS else 0.0,
            "limbs": limbs if motion in MOTIONS else 0.0,
            "wall_s": round(wall, 1)}
+    inputs = loop.policy_inputs()  # a student's: seconds its inputs were unlike training
+    if inputs is not None:
+        out["inputs_unlike_training_s"] = inputs["unlike_s"]
     if tracked:
         p, q, tp, tq = (np.array([getattr(r, k) for r in tracked]) for k in (
             "link_positions", "link_quats", "target_positions", "target_quats"))

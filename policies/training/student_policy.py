@@ -25,6 +25,7 @@ import numpy as np
 from policies.base import PolicyOutput
 from policies.checkpoint import CheckpointPolicy
 from policies.errors import CheckpointError, PolicyError
+from policies.input_range import InputRange, input_names
 
 __all__ = ["SHIPPED_STUDENT", "TRAINING_KEY", "StudentPolicy", "build_student_policy",
            "read_training_metadata"]
@@ -96,6 +97,8 @@ class StudentPolicy(CheckpointPolicy):
         self.gravity_mask = _mask(self.training["gravity_compensation_joints"],
                                   self.joint_names, "gravity_compensation_joints", source)
         self.horizon_s = float(self.training["horizon_s"])
+        self.input_range = _input_range(Path(path), self.checkpoint.layout, self.joint_names,
+                                        self.policy_period_s)
         if self.gait is not None and "gait_command" in self.training:
             from policies.gait_observer import GaitObserver
 
@@ -114,10 +117,33 @@ class StudentPolicy(CheckpointPolicy):
         """Make `action` the previous action (training: the expert acted this tick instead)."""
         self._last_action = np.asarray(action, float).copy()
 
+    def reset(self, state, default_pose: np.ndarray) -> None:
+        super().reset(state, default_pose)
+        if self.input_range is not None:
+            self.input_range.reset()
+
     def act(self, observation: np.ndarray) -> PolicyOutput:
+        if self.input_range is not None:
+            self.input_range.update(observation)
         out = super().act(observation)
         return PolicyOutput(joint_targets=out.joint_targets,
                             gravity_compensation=self.gravity_mask.copy())
+
+
+def _input_range(path: Path, layout, joint_names: Sequence[str],
+                 period_s: float) -> InputRange | None:
+    """The read-out of how far the inputs lie from the training data, from the normalisation
+    in the file's graph (`obs_mean`, `obs_std`); None for a file without one."""
+    import onnx
+    from onnx import numpy_helper
+
+    weights = {t.name: numpy_helper.to_array(t) for t in onnx.load(str(path)).graph.initializer
+               if t.name in ("obs_mean", "obs_std")}
+    if len(weights) != 2 or weights["obs_mean"].shape != (layout.size,):
+        return None
+    return InputRange(weights["obs_mean"], np.maximum(weights["obs_std"], 1e-6),
+                      input_names(layout, joint_names),
+                      window_ticks=max(1, round(2.0 / period_s)), period_s=period_s)
 
 
 def build_student_policy(sim, argument: str | None) -> StudentPolicy:

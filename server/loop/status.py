@@ -78,10 +78,18 @@ class LoopStatus:
             "last_policy_error": self.last_policy_error,
             "last_listener_error": self.last_listener_error,
             "commands": self.command_stats(),
+            "policy_inputs": self.policy_inputs(),
             "scene": {**self.scene_status.as_dict(), "objects": list(self.sim.scene.objects),
                       "throw_speed_mps": self.throw_speed_mps},
             **{key: extra() for key, extra in self.status_extras.items()},
         }
+
+    def policy_inputs(self) -> dict | None:
+        """A learned policy's inputs against its training data (`policies.input_range`:
+        whether the last 2 s were unlike training, the input furthest out); None for a policy
+        without the read-out."""
+        monitor = getattr(self.policy, "input_range", None)
+        return None if monitor is None else monitor.summary()
 
     def command_stats(self) -> dict:
         """Commands answered, those still prepared off the loop thread (`preparing`: each in a
