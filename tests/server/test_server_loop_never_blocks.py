@@ -105,6 +105,11 @@ def test_a_replay_cancelled_while_it_is_prepared_never_takes_effect(realtime_loo
         loop.tick()
         assert future.cancel()  # the API gave up waiting (503) while the file was read
         gate.open()
+        # Tick until the preparation ends (under load its thread may need more than a few
+        # ticks), then a few more: the cancelled command must never take effect.
+        deadline = time.monotonic() + GATE_TIMEOUT_S
+        while loop.status()["commands"]["in_flight"] and time.monotonic() < deadline:
+            loop.tick()
         for _ in range(3):
             loop.tick()
         assert loop.source == source and started == []
