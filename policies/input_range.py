@@ -7,11 +7,13 @@ deviations out, and the network's answer is a guess: it may fall. `InputRange` w
 observation's largest normalised deviation |z| = |o - mean| / std and says, over a rolling
 window, whether the inputs are unlike the training's, and which input is furthest out.
 
-Why a median over a window and a threshold of 8: one tick's largest |z| over ~200 inputs is
-noisy and heavy-tailed even on training motions (its p99 reached 18 on a wobbled `pace`); its
-median over 2 s stayed at or below 5.5 on every training motion and the held-out OMOMO clip,
-and reached 11-15 on the DeepMimic punch, kick and dance the shipped student had never seen
-(docs/training.md, *Inputs unlike training*).
+Why a median over a window and a threshold of 8: one tick's largest |z| over ~240 inputs is
+noisy and heavy-tailed even on training motions (its p99 reached 18 on a wobbled `pace`). With
+the shipped student, its median over 2 s peaked at 4.1 on the nine synthetic motions and the
+training clip, at 7.6 with the training's wobble (`pace`), at 7.2 on the held-out OMOMO clip and
+at 5.8 on DeepMimic's walk, and at 12.7-29.4 on DeepMimic's punch, kick, spin and two dances,
+which no student had seen; each of the four runs among them that fell had spent 0.7-4.0 s
+above 8 before it fell (docs/training.md, *A second held-out set*).
 """
 
 from __future__ import annotations
@@ -81,6 +83,7 @@ class InputRange:
         self._largest: deque[float] = deque(maxlen=int(window_ticks))
         self._worst: deque[tuple[float, int]] = deque(maxlen=int(window_ticks))
         self.unlike_s = 0.0  # seconds of ticks whose window was unlike training
+        self.peak_median_z = 0.0  # the largest window median so far
         self.ticks = 0
 
     def reset(self) -> None:
@@ -95,7 +98,9 @@ class InputRange:
         self._largest.append(float(z[k]))
         self._worst.append((float(z[k]), k))
         self.ticks += 1
-        if self.unlike_training:
+        median = float(np.median(self._largest))
+        self.peak_median_z = max(self.peak_median_z, median)
+        if median > self.threshold:
             self.unlike_s += self.period_s
 
     @property
@@ -110,13 +115,14 @@ class InputRange:
 
     def summary(self) -> dict:
         """For status and reports: the window's median largest |z|, whether that is unlike
-        training, the input furthest out in the window and its |z|, the threshold, and the
-        seconds so far unlike training."""
+        training, the input furthest out in the window and its |z|, the threshold, the
+        seconds so far unlike training and the largest window median so far."""
+        common = {"threshold": self.threshold, "unlike_s": round(self.unlike_s, 2),
+                  "peak_median_z": round(self.peak_median_z, 2)}
         if not self._worst:
             return {"median_z": None, "unlike_training": False, "worst_input": None,
-                    "worst_z": None, "threshold": self.threshold, "unlike_s": self.unlike_s}
+                    "worst_z": None, **common}
         z, k = max(self._worst)
         return {"median_z": round(float(self.median_z or 0.0), 2),
                 "unlike_training": self.unlike_training, "worst_input": self.names[k],
-                "worst_z": round(z, 1), "threshold": self.threshold,
-                "unlike_s": round(self.unlike_s, 2)}
+                "worst_z": round(z, 1), **common}

@@ -87,6 +87,7 @@ def run(policy: str, motion: str, seconds: float, cfg: TrainCfg, wobble: float =
     inputs = loop.policy_inputs()  # a student's: seconds its inputs were unlike training
     if inputs is not None:
         out["inputs_unlike_training_s"] = inputs["unlike_s"]
+        out["inputs_peak_median_z"] = inputs["peak_median_z"]
     if tracked:
         p, q, tp, tq = (np.array([getattr(r, k) for r in tracked]) for k in (
             "link_positions", "link_quats", "target_positions", "target_quats"))

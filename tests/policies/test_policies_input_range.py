@@ -39,6 +39,7 @@ def test_the_window_median_of_the_largest_deviation_decides_and_names_the_input(
     assert monitor.median_z == pytest.approx((18.0 + 20.0) / 2)  # window: 2, 20, 20, 18
     assert monitor.unlike_training
     assert monitor.unlike_s == pytest.approx(0.04)  # two ticks of 20 ms so far
+    assert monitor.summary()["peak_median_z"] == pytest.approx(19.0)
     monitor.reset()
     assert monitor.median_z is None and monitor.unlike_s == pytest.approx(0.04)
     with pytest.raises(ValueError, match="one size"):
