@@ -29,7 +29,8 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[2]
 sys.path[:0] = [str(ROOT)]
 
-from server.operators.deepmimic import six_link_clip, write_six_link_clip  # noqa: E402
+from server.operators.deepmimic import six_link_clip  # noqa: E402
+from server.operators.six_link_clip import write_six_link_clip  # noqa: E402
 
 WHEEL = "pybullet==3.2.7"
 #: The clips `policies.training.config.DEEPMIMIC_CLIPS` holds out, without their prefix.

@@ -91,8 +91,8 @@ class ClipOperator:
 
     def __init__(self, path: Path, ping_pong: bool = False, start_s: float = 0.0) -> None:
         path = Path(path)
-        if path.suffix == ".npz":  # six links already (server/operators/deepmimic.py)
-            from server.operators.deepmimic import read_six_link_clip
+        if path.suffix == ".npz":  # six links already (server/operators/six_link_clip.py)
+            from server.operators.six_link_clip import read_six_link_clip
 
             clip = read_six_link_clip(path)
             self._p, self._q, self._fps = clip.positions, clip.quats, clip.fps

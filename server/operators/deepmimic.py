@@ -21,7 +21,7 @@ with the forearm's orientation, feet = ankles) in our Z-up world, and a calibrat
 on the clip's own humanoid: standing straight where the first frame stands, facing its way, both
 arms turned straight forward at shoulder height (positions and orientations from the same
 kinematics, so a hand's orientation at calibration is the arm-forward one).
-`write_six_link_clip` stores it as a `.npz` file.
+`server.operators.six_link_clip.write_six_link_clip` stores it as a `.npz` file.
 """
 
 from __future__ import annotations
@@ -29,14 +29,13 @@ from __future__ import annotations
 import json
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
 from controller.quaternion import quat_from_axis_angle, quat_mul, quat_normalize, quat_to_matrix
+from server.operators.six_link_clip import SixLinkClip
 
-__all__ = ["SIX_LINKS", "URDF_SCALE", "DeepMimicSkeleton", "SixLinkClip", "six_link_clip",
-           "write_six_link_clip", "read_six_link_clip"]
+__all__ = ["SIX_LINKS", "URDF_SCALE", "DeepMimicSkeleton", "six_link_clip"]
 
 URDF_SCALE = 0.25
 #: The DeepMimic links standing for our six, in LINK_NAMES order.
@@ -138,29 +137,6 @@ class DeepMimicSkeleton:
         return poses
 
 
-@dataclass(frozen=True)
-class SixLinkClip:
-    """A clip of our six links, as `ClipOperator` plays it.
-
-    Attributes:
-        positions: (T, 6, 3) [m], world frame, Z up, in LINK_NAMES order.
-        quats: (T, 6, 4) (w, x, y, z), world frame.
-        calibration_positions: (6, 3) [m]: the calibration pose of DESIGN.md (upright, both
-            arms straight forward at shoulder height) where the first frame stands, facing
-            its way.
-        calibration_quats: (6, 4) (w, x, y, z): its orientations.
-        fps: Frames per second.
-        source: Where the clip came from (one line).
-    """
-
-    positions: np.ndarray
-    quats: np.ndarray
-    calibration_positions: np.ndarray
-    calibration_quats: np.ndarray
-    fps: float
-    source: str
-
-
 def _unrolled_frames(frames: np.ndarray, loop: str, min_s: float) -> np.ndarray:
     """The key frames, a wrap loop repeated (each cycle moved on by the root's horizontal
     displacement over the last one, as DeepMimic plays it) until it lasts `min_s`."""
@@ -249,40 +225,3 @@ def _calibration_sample(skeleton: DeepMimicSkeleton, first: np.ndarray,
     positions = np.stack([rotation @ poses[link][0] for link in SIX_LINKS])
     quats = np.stack([quat_mul(_Y_TO_Z, poses[link][1]) for link in SIX_LINKS])
     return positions, quats
-
-
-def write_six_link_clip(clip: SixLinkClip, path: Path) -> None:
-    """Store `clip` as `.npz` (the keys are `SixLinkClip`'s fields), atomically."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    partial = path.with_name(path.name + ".partial.npz")
-    np.savez(partial, positions=clip.positions, quats=clip.quats,
-             calibration_positions=clip.calibration_positions,
-             calibration_quats=clip.calibration_quats, fps=clip.fps,
-             source=clip.source)
-    partial.replace(path)
-
-
-def read_six_link_clip(path: Path) -> SixLinkClip:
-    """A clip `write_six_link_clip` stored.
-
-    Raises:
-        ValueError: A file without the fields or with the wrong shapes.
-    """
-    with np.load(path) as data:
-        try:
-            clip = SixLinkClip(data["positions"].astype(float), data["quats"].astype(float),
-                               data["calibration_positions"].astype(float),
-                               data["calibration_quats"].astype(float),
-                               float(data["fps"]), str(data["source"]))
-        except KeyError as error:
-            raise ValueError(f"{path} is not a six-link clip: no {error}") from None
-    frames = len(clip.positions)
-    if (frames < 2 or clip.positions.shape != (frames, 6, 3)
-            or clip.quats.shape != (frames, 6, 4)
-            or clip.calibration_positions.shape != (6, 3)
-            or clip.calibration_quats.shape != (6, 4) or not clip.fps > 0.0):
-        raise ValueError(f"{path}: a six-link clip needs positions (T, 6, 3), quats (T, 6, 4) "
-                         "with T >= 2, calibration_positions (6, 3), calibration_quats (6, 4) "
-                         "and fps > 0")
-    return clip

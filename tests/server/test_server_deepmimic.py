@@ -1,4 +1,5 @@
-"""DeepMimic clips as six links (server/operators/deepmimic.py) and as a clip the loop plays.
+"""DeepMimic clips as six links (server/operators/deepmimic.py), stored as a six-link clip
+(server/operators/six_link_clip.py) and played as a clip.
 
 The humanoid is a small hand-written URDF of DeepMimic's layout (pybullet's own is ~100 MB away
 in a wheel): straight segments along -y of known lengths. Expected values come from that
@@ -20,13 +21,8 @@ from controller.pose_check import check_calibration_pose
 from controller.quaternion import quat_from_axis_angle, quat_to_matrix
 from policies.training.motions import clip_files, split_clips
 from server.bench.floor_bench import ClipOperator
-from server.operators.deepmimic import (
-    FRAME_JOINTS,
-    FRAME_SIZE,
-    read_six_link_clip,
-    six_link_clip,
-    write_six_link_clip,
-)
+from server.operators.deepmimic import FRAME_JOINTS, FRAME_SIZE, six_link_clip
+from server.operators.six_link_clip import read_six_link_clip, write_six_link_clip
 
 # Joint -> (parent, type, offset in the parent's frame at URDF scale, i.e. 4x the metres).
 _TREE = {
@@ -175,3 +171,14 @@ def test_bad_motion_files_and_bad_clip_files_are_refused_with_one_line(tmp_path)
              fps=30.0, source="x")
     with pytest.raises(ValueError, match=r"positions \(T, 6, 3\)"):
         read_six_link_clip(bad)
+    good = {"positions": np.zeros((3, 6, 3)), "quats": np.tile([1.0, 0, 0, 0], (3, 6, 1)),
+            "calibration_positions": np.zeros((6, 3)),
+            "calibration_quats": np.tile([1.0, 0, 0, 0], (6, 1)), "fps": 30.0, "source": "x"}
+    np.savez(bad, **{**good, "positions": np.full((3, 6, 3), np.nan)})
+    with pytest.raises(ValueError, match="NaN or infinite"):
+        read_six_link_clip(bad)
+    np.savez(bad, **{**good, "quats": np.tile([1.0, 1.0, 0, 0], (3, 6, 1))})
+    with pytest.raises(ValueError, match="not unit"):
+        read_six_link_clip(bad)
+    np.savez(bad, **good)
+    assert read_six_link_clip(bad).fps == 30.0
