@@ -85,9 +85,11 @@ class InputRange:
         self.unlike_s = 0.0  # seconds of ticks whose window was unlike training
         self.peak_median_z = 0.0  # the largest window median so far
         self.ticks = 0
+        self.first_unlike_tick: int | None = None  # `ticks` when it was first unlike training
 
     def reset(self) -> None:
-        """Forget the window (a new run); the count of seconds is kept."""
+        """Forget the window (a new run); the seconds unlike training, the peak median and
+        the tick counts are kept."""
         self._largest.clear()
         self._worst.clear()
 
@@ -98,15 +100,20 @@ class InputRange:
         self._largest.append(float(z[k]))
         self._worst.append((float(z[k]), k))
         self.ticks += 1
-        median = float(np.median(self._largest))
-        self.peak_median_z = max(self.peak_median_z, median)
-        if median > self.threshold:
-            self.unlike_s += self.period_s
+        median = self.median_z
+        if median is not None:
+            self.peak_median_z = max(self.peak_median_z, median)
+            if median > self.threshold:
+                self.unlike_s += self.period_s
+                if self.first_unlike_tick is None:
+                    self.first_unlike_tick = self.ticks
 
     @property
     def median_z(self) -> float | None:
-        """The window's median of each tick's largest |z|; None before the first tick."""
-        return float(np.median(self._largest)) if self._largest else None
+        """The window's median of each tick's largest |z|; None until the window is full (a
+        few ticks' median is as noisy as one tick's)."""
+        full = len(self._largest) == self._largest.maxlen
+        return float(np.median(self._largest)) if full else None
 
     @property
     def unlike_training(self) -> bool:
@@ -114,15 +121,16 @@ class InputRange:
         return median is not None and median > self.threshold
 
     def summary(self) -> dict:
-        """For status and reports: the window's median largest |z|, whether that is unlike
-        training, the input furthest out in the window and its |z|, the threshold, the
-        seconds so far unlike training and the largest window median so far."""
+        """For status and reports: the window's median largest |z| (None until 2 s of ticks),
+        whether that is unlike training, the input furthest out in the window and its |z|, the
+        threshold, the seconds so far unlike training and the largest window median so far."""
         common = {"threshold": self.threshold, "unlike_s": round(self.unlike_s, 2),
                   "peak_median_z": round(self.peak_median_z, 2)}
         if not self._worst:
             return {"median_z": None, "unlike_training": False, "worst_input": None,
                     "worst_z": None, **common}
         z, k = max(self._worst)
-        return {"median_z": round(float(self.median_z or 0.0), 2),
+        median = self.median_z
+        return {"median_z": None if median is None else round(median, 2),
                 "unlike_training": self.unlike_training, "worst_input": self.names[k],
                 "worst_z": round(z, 1), **common}

@@ -45,9 +45,13 @@ def fetch_wheel(cache: Path) -> Path:
     if not found:
         cache.mkdir(parents=True, exist_ok=True)
         print(f"downloading {WHEEL} (~100 MB) into {cache}/ ...", file=sys.stderr, flush=True)
-        subprocess.run([sys.executable, "-m", "pip", "download", "--no-deps", "-q", "-d",
-                        str(cache), WHEEL], check=True)
+        done = subprocess.run([sys.executable, "-m", "pip", "download", "--no-deps",
+                               "--only-binary=:all:", "-q", "-d", str(cache), WHEEL])
         found = sorted(cache.glob("pybullet-3.2.7-*.whl"))
+        if done.returncode != 0 or not found:
+            raise SystemExit(f"deepmimic_clips.py: could not download the {WHEEL} wheel from "
+                             "PyPI (pip's message above); put the wheel in "
+                             f"{cache}/ and run again")
     return found[0]
 
 

@@ -67,9 +67,19 @@ def run(policy: str, motion: str, seconds: float, cfg: TrainCfg, wobble: float =
             setattr(loop.policy.cfg, name, value)
     records: list = []
     loop.listeners.append(records.append)
+    monitor = getattr(loop.policy, "input_range", None)  # a student's
+    flagged: dict = {}  # when its inputs were first unlike training, and the input furthest out
+    below_s = None  # when the pelvis first went below 0.6 m
     start = time.perf_counter()
     for _ in range(round(seconds / loop.cfg.policy_period_s)):
         loop.tick()
+        now = round(loop.ticks * loop.cfg.policy_period_s, 2)
+        if monitor is not None and not flagged and monitor.unlike_training:
+            summary = monitor.summary()
+            flagged = {"inputs_unlike_from_s": now, "inputs_worst_then": summary["worst_input"],
+                       "inputs_worst_z_then": summary["worst_z"]}
+        if below_s is None and loop.pelvis_height_min_m < 0.6:
+            below_s = now
         if loop.pelvis_height_min_m < 0.3:
             break
     wall = time.perf_counter() - start
@@ -84,10 +94,13 @@ def run(policy: str, motion: str, seconds: float, cfg: TrainCfg, wobble: float =
            "facing": facing if motion in MOTIONS else 0.0,
            "limbs": limbs if motion in MOTIONS else 0.0,
            "wall_s": round(wall, 1)}
+    if below_s is not None:
+        out["pelvis_below_0p6_at_s"] = below_s
     inputs = loop.policy_inputs()  # a student's: seconds its inputs were unlike training
     if inputs is not None:
         out["inputs_unlike_training_s"] = inputs["unlike_s"]
         out["inputs_peak_median_z"] = inputs["peak_median_z"]
+        out.update(flagged)
     if tracked:
         p, q, tp, tq = (np.array([getattr(r, k) for r in tracked]) for k in (
             "link_positions", "link_quats", "target_positions", "target_quats"))
@@ -129,7 +142,16 @@ def main() -> int:
     parser.add_argument("--json", default="-")
     args = parser.parse_args()
     cfg = TrainCfg()
-    missing = [c for c in args.clips if c not in clip_files(ROOT / cfg.clip_dir)]
+    if not 0.0 <= args.limbs <= 1.0:
+        parser.error(f"--limbs must be within [0, 1], got {args.limbs}")
+    try:
+        found = clip_files(ROOT / cfg.clip_dir)
+        for clip in args.clips:
+            if clip in found:
+                ClipOperator(found[clip])  # a file that does not read fails here, in one line
+    except ValueError as error:
+        parser.error(str(error))
+    missing = [c for c in args.clips if c not in found]
     if missing:
         parser.error(f"no clip {', '.join(missing)} in {cfg.clip_dir}/: fetch the clips with "
                      "docs/scripts/clip_through_bridge.py (OMOMO) or "

@@ -176,8 +176,9 @@ def draw_limbs(rng: np.random.Generator, scale: float) -> LimbDraw:
     """Limbs of scale `scale` in (0, 1]: per arm a mean lowering uniform in [-0.5, 1.3] scale
     rad with an amplitude up to 0.5 scale (kept within `ARM_LOWER_RANGE`), an outward turn
     uniform in [-0.3, 0.6] scale with an amplitude up to 0.3 scale, an elbow bend up to 0.35
-    scale, a roll up to 0.9 scale rad, at 0.1-0.6 Hz; per foot, half of the time, kicks up to
-    0.9 scale m at 0.1-0.4 Hz."""
+    scale, a roll up to 0.9 scale rad, at a frequency f of 0.1-0.6 Hz (the lowering at f, the
+    outward turn, bend and roll at 0.7, 1.3 and 0.9 f); per foot, half of the time, kicks up
+    to 0.9 scale m at 0.1-0.4 Hz."""
     if not 0.0 < scale <= 1.0:
         raise ValueError(f"limbs must be within (0, 1], got {scale}")
     low, high = ARM_LOWER_RANGE
@@ -338,7 +339,9 @@ class ReferenceWobble:
                     heading: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Hands turned about their shoulders, feet lifted (`limb_moves`), in the heading
         frame: R_h Rz(±out) Ry(lower) Rx(roll) R_h^T on the hand's orientation, and on its
-        offset from the shoulder (without the roll) scaled by the kept share."""
+        offset from the shoulder (without the roll) scaled by the kept share. The shoulder is
+        taken upright over the pelvis: in `squat`'s forward lean the real one sits up to ~6 cm
+        ahead, and the arm turns about that point instead."""
         moves, body = self.limb_moves(t), self.body
         r_h = quat_to_matrix(heading)
         positions, quats = positions.copy(), quats.copy()

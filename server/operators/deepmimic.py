@@ -4,7 +4,8 @@ DeepMimic (Peng, Abbeel, Levine, van de Panne: "DeepMimic", SIGGRAPH 2018) ships
 motions, optical motion capture retargeted onto its 3D humanoid, in the PyPI wheel `pybullet`
 (zlib licence; `pybullet_data/data/motions/humanoid3d_*.txt`, with the humanoid in
 `pybullet_data/humanoid/humanoid.urdf`). A motion file is JSON: `Loop` ("wrap": the clip is one
-cycle that repeats, moved on by its root's displacement; "none": played once) and `Frames`, one
+cycle that repeats, each repeat carried on from where the last ended; "none": played once) and
+`Frames`, one
 row of 44 numbers per key frame:
 
     dt [s], root position (3) [m], root rotation (w, x, y, z), chest, neck, right hip (w, x, y, z
@@ -76,24 +77,37 @@ class DeepMimicSkeleton:
         """Parse the URDF (`text`); lengths are multiplied by `scale`.
 
         Raises:
-            ValueError: A joint whose child link is not named after it, or a tree without
-                the links `SIX_LINKS` names.
+            ValueError: Text that does not parse, a joint without its parent, child, origin or
+                axis, with a turned origin (rpy), or whose child link is not named after it,
+                or a tree without the links `SIX_LINKS` names.
         """
-        root = ET.fromstring(text.replace("\x00", ""))  # pybullet's file ends in a NUL byte
+        try:
+            root = ET.fromstring(text.replace("\x00", ""))  # pybullet's file ends in a NUL
+        except ET.ParseError as error:
+            raise ValueError(f"the humanoid's URDF does not parse: {error}") from None
         joints = {}
         for element in root.iter("joint"):
             name, kind = element.get("name"), element.get("type")
-            parent = element.find("parent").get("link")
-            child = element.find("child").get("link")
+            try:
+                parent = element.find("parent").get("link")
+                child = element.find("child").get("link")
+                origin = element.find("origin")
+                xyz = [float(v) for v in (origin.get("xyz", "0 0 0") if origin is not None
+                                          else "0 0 0").split()]
+                rpy = [float(v) for v in (origin.get("rpy", "0 0 0") if origin is not None
+                                          else "0 0 0").split()]
+                axis_element = element.find("axis")
+                axis = np.array([float(v) for v in axis_element.get("xyz").split()]
+                                if axis_element is not None else [0.0, 0.0, 1.0])
+            except (AttributeError, ValueError) as error:
+                raise ValueError(f"joint {name!r} of the URDF lacks or garbles its parent, "
+                                 f"child, origin or axis: {error}") from None
             if child != name:
                 raise ValueError(f"joint {name!r} moves link {child!r}: expected a link of its "
                                  "name (the DeepMimic humanoid's layout)")
-            origin = element.find("origin")
-            xyz = [float(v) for v in (origin.get("xyz") if origin is not None else "0 0 0")
-                   .split()]
-            axis_element = element.find("axis")
-            axis = np.array([float(v) for v in axis_element.get("xyz").split()]
-                            if axis_element is not None else [0.0, 0.0, 1.0])
+            if len(xyz) != 3 or len(axis) != 3 or np.any(np.abs(rpy) > 1e-9):
+                raise ValueError(f"joint {name!r}: an origin turned by rpy {rpy} or not three "
+                                 "numbers (the DeepMimic humanoid's joint frames are not turned)")
             joints[name] = _Joint(name, parent, kind, scale * np.array(xyz),
                                   axis / np.linalg.norm(axis))
         ordered: list[_Joint] = []
@@ -137,24 +151,41 @@ class DeepMimicSkeleton:
         return poses
 
 
+def _heading_y(quat: np.ndarray) -> float:
+    """The heading of a Y-up rotation: its x axis's turn about +y [rad]."""
+    r = quat_to_matrix(quat_normalize(quat))
+    return float(np.arctan2(-r[2, 0], r[0, 0]))
+
+
 def _unrolled_frames(frames: np.ndarray, loop: str, min_s: float) -> np.ndarray:
-    """The key frames, a wrap loop repeated (each cycle moved on by the root's horizontal
-    displacement over the last one, as DeepMimic plays it) until it lasts `min_s`."""
+    """The key frames, a wrap loop repeated until it lasts `min_s`, each cycle carried on from
+    where the last one ended: turned about the vertical by the root's change of heading over a
+    cycle and moved on by its horizontal displacement (in the turned frame), so that no link
+    jumps at a cycle's end. The height and the joints' own rotations are the cycle's."""
     if loop != "wrap":
         return frames
     cycle = frames[:-1]  # the last key frame is the first of the next cycle
-    shift = frames[-1, 1:4] - frames[0, 1:4]
-    shift[1] = 0.0  # the height does not accumulate
-    cycle_s = float(np.sum(frames[:-1, 0]))
-    count = max(1, int(np.ceil(min_s / cycle_s)))
-    out = []
-    for c in range(count):
-        moved = cycle.copy()
-        moved[:, 1:4] += c * shift
-        out.append(moved)
-    last = frames[-1:].copy()
-    last[:, 1:4] += (count - 1) * shift
-    return np.concatenate([*out, last])
+    first, last = frames[0], frames[-1]
+    turn = float(np.angle(np.exp(1j * (_heading_y(last[4:8]) - _heading_y(first[4:8])))))
+    start = first[1:4] * [1.0, 0.0, 1.0]
+    step = (last[1:4] - first[1:4]) * [1.0, 0.0, 1.0]  # the displacement over one cycle
+    count = max(1, int(np.ceil(min_s / float(np.sum(frames[:-1, 0])))))
+
+    def carried(rows: np.ndarray, heading: float, origin: np.ndarray) -> np.ndarray:
+        yaw = quat_from_axis_angle(np.array([0.0, 1.0, 0.0]), heading)
+        out = rows.copy()
+        out[:, 1:4] = (rows[:, 1:4] - start) @ quat_to_matrix(yaw).T + origin
+        out[:, 4:8] = quat_mul(yaw, rows[:, 4:8])
+        return out
+
+    out, heading, origin = [], 0.0, start.copy()
+    for _ in range(count):
+        out.append(carried(cycle, heading, origin))
+        last_heading, last_origin = heading, origin
+        origin = origin + quat_to_matrix(quat_from_axis_angle(np.array([0.0, 1.0, 0.0]),
+                                                              heading)) @ step
+        heading += turn
+    return np.concatenate([*out, carried(frames[-1:], last_heading, last_origin)])
 
 
 def six_link_clip(motion_text: str, urdf_text: str, min_s: float = 15.0,

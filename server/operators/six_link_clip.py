@@ -16,6 +16,7 @@ Put it in data/clips/ as `<name>.npz` and `<name>` works wherever a clip name do
 
 from __future__ import annotations
 
+import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -63,18 +64,21 @@ def read_six_link_clip(path: Path) -> SixLinkClip:
     """A clip `write_six_link_clip` stored.
 
     Raises:
-        ValueError: A file without the fields, with the wrong shapes, NaN or infinite values,
-            or quaternions that are not unit.
+        ValueError: A file that does not load as `.npz`, without the fields, with the wrong
+            shapes, NaN or infinite values, or quaternions that are not unit.
     """
-    with np.load(path) as data:
-        try:
+    try:
+        with np.load(path, allow_pickle=False) as data:
             clip = SixLinkClip(data["positions"].astype(float), data["quats"].astype(float),
                                data["calibration_positions"].astype(float),
                                data["calibration_quats"].astype(float),
                                float(data["fps"]), str(data["source"]))
-        except KeyError as error:
-            raise ValueError(f"{path} is not a six-link clip: no {error}") from None
-    frames = len(clip.positions)
+    except KeyError as error:
+        raise ValueError(f"{path} is not a six-link clip: no {error}") from None
+    except (OSError, EOFError, ValueError, TypeError, AttributeError, zipfile.BadZipFile) as error:
+        raise ValueError(f"{path} is not a six-link clip: {type(error).__name__}: {error}"
+                         ) from None
+    frames = len(clip.positions) if clip.positions.ndim else 0
     if (frames < 2 or clip.positions.shape != (frames, 6, 3)
             or clip.quats.shape != (frames, 6, 4)
             or clip.calibration_positions.shape != (6, 3)

@@ -26,18 +26,22 @@ def test_the_window_median_of_the_largest_deviation_decides_and_names_the_input(
     monitor = InputRange(np.zeros(3), np.array([1.0, 2.0, 0.5]), names, window_ticks=4,
                          period_s=0.02)
     assert monitor.summary()["median_z"] is None and not monitor.unlike_training
+    for _ in range(3):  # until the window is full there is no median
+        monitor.update(np.array([0.0, 40.0, 0.0]))
+    assert monitor.median_z is None and monitor.summary()["worst_input"] == "b"
+    monitor.reset()
     for _ in range(4):  # |z| = (1, 1.5, 2): largest 2 at "c"
         monitor.update(np.array([1.0, -3.0, 1.0]))
     summary = monitor.summary()
     assert summary["median_z"] == pytest.approx(2.0) and not summary["unlike_training"]
-    # One tick far out does not make the window unlike training; a majority does.
+    # One tick far out does not make the window unlike training; half of the window does.
     monitor.update(np.array([0.0, 40.0, 0.0]))  # |z| 20 at "b"
     assert not monitor.unlike_training and monitor.summary()["worst_input"] == "b"
     assert monitor.summary()["worst_z"] == pytest.approx(20.0)
     monitor.update(np.array([0.0, 40.0, 0.0]))
     monitor.update(np.array([0.0, 0.0, 9.0]))  # |z| 18 at "c"
     assert monitor.median_z == pytest.approx((18.0 + 20.0) / 2)  # window: 2, 20, 20, 18
-    assert monitor.unlike_training
+    assert monitor.unlike_training and monitor.first_unlike_tick == 9  # 3 + 4 + 2
     assert monitor.unlike_s == pytest.approx(0.04)  # two ticks of 20 ms so far
     assert monitor.summary()["peak_median_z"] == pytest.approx(19.0)
     monitor.reset()

@@ -250,6 +250,16 @@ def test_limbs_lower_an_arm_about_its_shoulder_roll_its_hand_and_kick_a_foot():
                                atol=1e-9)
     np.testing.assert_allclose(p[4], p0[4], atol=1e-12)  # no kick drawn on the left
     np.testing.assert_allclose(p[[0, 1]], p0[[0, 1]], atol=1e-12)  # trunk: its own
+    # Turned out by 0.5 rad about the vertical (and lowered by 0.4): the straight left arm
+    # ends at the shoulder + L (cos 0.4 (cos 0.5 forward + sin 0.5 left) - sin 0.4 up).
+    out = ReferenceWobble(operator, WobbleDraw(limbs=LimbDraw(lower_rad=(0.4, 0.0),
+                                                               out_rad=(0.5, 0.0))))
+    (p, _), (p0, _) = out.tracker_poses(t), operator.tracker_poses(t)
+    shoulder = p0[2] - body.arm_length_m * forward
+    want = shoulder + body.arm_length_m * (
+        math.cos(0.4) * (math.cos(0.5) * forward + math.sin(0.5) * left)
+        - math.sin(0.4) * np.array([0.0, 0.0, 1.0]))
+    np.testing.assert_allclose(p[2], want, atol=1e-9)
 
 
 def test_limb_draws_stay_in_bounds_and_a_draw_without_limbs_is_unchanged():

@@ -89,7 +89,7 @@ def test_forward_kinematics_of_a_straight_pose_a_bent_knee_and_a_turned_root():
     np.testing.assert_allclose(quat_to_matrix(turned.quats[0, 0]) @ [1.0, 0.0, 0.0],
                                [0.0, 1.0, 0.0], atol=1e-12)
     np.testing.assert_allclose(turned.positions[0, 4] - turned.positions[0, 0],
-                               [-0.1, 0.0, -0.8], atol=1e-12)  # the left hip is behind now
+                               [-0.1, 0.0, -0.8], atol=1e-12)  # facing +y, left is -x
     assert straight.fps == pytest.approx(10.0)
 
 
@@ -103,6 +103,18 @@ def test_a_wrap_loop_repeats_moved_on_by_the_root_and_a_clip_without_one_plays_o
     np.testing.assert_allclose(pelvis[:, 2], 0.9, atol=1e-12)
     once = six_link_clip(_motion(frames), _URDF, min_s=0.25)
     assert len(once.positions) == 2
+    # A cycle that also turns 0.3 rad about the vertical: each repeat starts where and as the
+    # last one ended, so the pelvis's heading goes 0, 0.3, 0.6 and each step turns with it.
+    turn = quat_from_axis_angle(np.array([0.0, 1.0, 0.0]), 0.3)
+    frames = [_frame(root=(0.0, 0.9, 0.0)), _frame(root=(0.5, 0.9, 0.0), root_quat=turn)]
+    curved = six_link_clip(_motion(frames, "wrap"), _URDF, min_s=0.25)
+    headings = [math.atan2(*(quat_to_matrix(q) @ [1.0, 0.0, 0.0])[1::-1])
+                for q in curved.quats[:, 0]]
+    np.testing.assert_allclose(headings, [0.0, 0.3, 0.6, 0.9], atol=1e-12)
+    expected = np.cumsum([[0.0, 0.0]] + [[0.5 * math.cos(a), 0.5 * math.sin(a)]
+                                         for a in (0.0, 0.3, 0.6)], axis=0)
+    np.testing.assert_allclose(curved.positions[:, 0, :2], expected, atol=1e-12)
+    np.testing.assert_allclose(curved.positions[:, 0, 2], 0.9, atol=1e-12)
 
 
 def test_the_calibration_sample_is_the_calibration_pose_and_calibrates_the_g1():
@@ -182,3 +194,24 @@ def test_bad_motion_files_and_bad_clip_files_are_refused_with_one_line(tmp_path)
         read_six_link_clip(bad)
     np.savez(bad, **good)
     assert read_six_link_clip(bad).fps == 30.0
+    bad.write_bytes(b"")  # an empty or broken file: one line, not a traceback
+    with pytest.raises(ValueError, match="not a six-link clip: EOFError"):
+        read_six_link_clip(bad)
+    with pytest.raises(ValueError, match="does not parse"):
+        six_link_clip(_motion([_frame(), _frame()]), "<robot><joint")
+    with pytest.raises(ValueError, match="turned by rpy"):
+        six_link_clip(_motion([_frame(), _frame()]),
+                      _URDF.replace("<origin rpy='0 0 0' xyz='0.0 -1.6 0.0'/>",
+                                    "<origin rpy='0.1 0 0' xyz='0.0 -1.6 0.0'/>", 1))
+    with pytest.raises(ValueError, match="lacks or garbles"):
+        six_link_clip(_motion([_frame(), _frame()]),
+                      _URDF.replace("<parent link='root'/>", "", 1))
+    # Training refuses a clip that does not read before it trains anything.
+    from policies.training.config import quick_cfg
+    from policies.training.train import train_student
+
+    with pytest.raises(ValueError, match="clip bad: .* not a six-link clip"):
+        train_student(quick_cfg(clip_dir=str(tmp_path), clips=("bad",),
+                                out=str(tmp_path / "s.onnx")),
+                      progress=False)
+    assert not (tmp_path / "s.onnx").exists()
