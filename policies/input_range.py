@@ -9,11 +9,12 @@ window, whether the inputs are unlike the training's, and which input is furthes
 
 Why a median over a window and a threshold of 8: one tick's largest |z| over ~240 inputs is
 noisy and heavy-tailed even on training motions (its p99 reached 18 on a wobbled `pace`). With
-the shipped student, its median over 2 s peaked at 4.1 on the nine synthetic motions and the
-training clip, at 7.6 with the training's wobble (`pace`), at 7.2 on the held-out OMOMO clip and
-at 5.8 on DeepMimic's walk, and at 12.7-29.4 on DeepMimic's punch, kick, spin and two dances,
-which no student had seen; each of the four runs among them that fell had spent 0.7-4.0 s
-above 8 before it fell (docs/training.md, *A second held-out set*).
+the shipped student, its median over full 2 s windows peaked at 4.1 on the nine synthetic
+motions and the training clip, at 7.6 with the training's wobble (`pace`), at 7.2 on the
+held-out OMOMO clip and at 5.7 on DeepMimic's walk, and at 12.7-29.4 on DeepMimic's punch,
+kick, spin and two dances, which no student had seen; it crossed 8 0.5-3.6 s before the pelvis
+went below 0.6 m in each of the four of those runs that fell (docs/training.md, *A second
+held-out set*).
 """
 
 from __future__ import annotations
