@@ -2,7 +2,10 @@
 
 Any capture converts to it (`server.operators.deepmimic` does for DeepMimic's motions): the six
 links in LINK_NAMES order (pelvis, torso, left_hand, right_hand, left_foot, right_foot), in our
-world frame (metres, Z up), orientations as unit quaternions (w, x, y, z), evenly spaced frames,
+world frame (metres, Z up), orientations as unit quaternions (w, x, y, z) of each link's frame
+in the world (any frame fixed to the link will do, as a tracker's mounting does: the calibration
+takes the constant offset per link away; a DeepMimic link's frame is its Y-up one, turned up
+whole, so an upright pelvis reads as a quarter turn about x), evenly spaced frames,
 and one calibration sample (the pose of DESIGN.md: upright, both arms straight forward at
 shoulder height) that the stream holds before the clip. Keys of the file:
 
