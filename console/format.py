@@ -82,7 +82,17 @@ def latency_tracking_markdown(status: Mapping) -> str:
         f"| scheduling | {scheduling_text(status.get('scheduling'))} |",
         *([f"| student inputs | {policy_inputs_text(status['policy_inputs'])} |"]
           if status.get("policy_inputs") else []),
+        *([f"| handover | {handover_text(status['handover'])} |"]
+          if status.get("handover") else []),
     ])
+
+
+def handover_text(handover: Mapping) -> str:
+    """"student → loco-ik at 5.8 s: <why>" (`LoopCfg.fallback_policy`)."""
+    at = handover.get("at_s")
+    when = f" at {at:.1f} s" if _finite(at) else ""
+    return (f"⚠ **{handover.get('from')} → {handover.get('to')}**{when}: "
+            f"{handover.get('reason')}; switch back with the policy menu")
 
 
 def policy_inputs_text(inputs: Mapping) -> str:

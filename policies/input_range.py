@@ -1,4 +1,5 @@
-"""How far a learned policy's inputs lie from what it was trained on: a read-out, not a guard.
+"""How far a learned policy's inputs lie from what it was trained on (`LoopCfg.fallback_policy`
+hands over on it).
 
 A student normalises its observation by the mean and standard deviation of its training data
 (`obs_mean`, `obs_std` in its ONNX file) and clips the result. When an operator does what no

@@ -19,7 +19,7 @@ every policy.
     python docs/scripts/student_vs_loco_ik.py [--student FILE] [--seconds 30] \
         [--motions walk pace] [--clips sub10_largebox_049] \
         [--policies student loco-ik loco-ik-before] [--wobble 1.5] [--twist 1.5] [--swing 1.2] \
-        [--facing 3.14] [--limbs 1] [--json OUT]
+        [--facing 3.14] [--limbs 1] [--fallback-policy loco-ik] [--json OUT]
 """
 
 from __future__ import annotations
@@ -47,7 +47,7 @@ LOCO_IK_BEFORE = {"max_forward_mps": 0.8, "max_yaw_rate": 1.0, "yaw_gain": 1.0}
 
 def run(policy: str, motion: str, seconds: float, cfg: TrainCfg, wobble: float = 0.0,
         wobble_seed: int = 0, twist: float = 0.0, swing: float = 0.0,
-        facing: float = 0.0, limbs: float = 0.0) -> dict:
+        facing: float = 0.0, limbs: float = 0.0, fallback: str | None = None) -> dict:
     before = policy == "loco-ik-before"
     if before:
         policy = "loco-ik"
@@ -61,7 +61,7 @@ def run(policy: str, motion: str, seconds: float, cfg: TrainCfg, wobble: float =
     else:  # a clip: data/clips/<name>.pt or .npz
         operator = ClipOperator(clip_files(ROOT / cfg.clip_dir)[motion], ping_pong=True)
     loop = make_loop(cfg, SyntheticStream(operator, source="synthetic", rate_hz=STREAM_HZ),
-                     policy=policy)
+                     policy=policy, fallback_policy=fallback)
     if before:
         for name, value in LOCO_IK_BEFORE.items():
             setattr(loop.policy.cfg, name, value)
@@ -96,6 +96,9 @@ def run(policy: str, motion: str, seconds: float, cfg: TrainCfg, wobble: float =
            "wall_s": round(wall, 1)}
     if below_s is not None:
         out["pelvis_below_0p6_at_s"] = below_s
+    if loop.handover is not None:
+        out["handover_at_s"] = loop.handover["at_s"]
+        out["handover_to"] = loop.handover["to"]
     inputs = loop.policy_inputs()  # a student's: seconds its inputs were unlike training
     if inputs is not None:
         out["inputs_unlike_training_s"] = inputs["unlike_s"]
@@ -139,6 +142,8 @@ def main() -> int:
                         help="the wobble's largest constant turn [rad] (draw_wobble's facing)")
     parser.add_argument("--limbs", type=float, default=0.0,
                         help="the wobble's arm and foot moves, scale in [0, 1] (draw_limbs)")
+    parser.add_argument("--fallback-policy", default=None,
+                        help="the loop's fallback policy (LoopCfg.fallback_policy), e.g. loco-ik")
     parser.add_argument("--json", default="-")
     args = parser.parse_args()
     cfg = TrainCfg()
@@ -162,7 +167,8 @@ def main() -> int:
     for motion in [*args.motions, *args.clips]:
         for policy in policies:
             rows.append(run(policy, motion, args.seconds, cfg, args.wobble, args.wobble_seed,
-                            args.twist, args.swing, args.facing, args.limbs))
+                            args.twist, args.swing, args.facing, args.limbs,
+                            args.fallback_policy))
             print(json.dumps(rows[-1]), file=sys.stderr, flush=True)
     text = json.dumps({"script": "docs/scripts/student_vs_loco_ik.py", "seconds": args.seconds,
                        "student": args.student or "policies/checkpoints/student.onnx",

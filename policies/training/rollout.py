@@ -37,13 +37,14 @@ ARM_ACTION_SCALE = 1.0  # IK arm targets lie radians from the default; legs use 
 LEG_ACTION_SCALE = 0.25
 
 
-def make_loop(cfg: TrainCfg, stream, policy: str = EXPERT):
-    """The lock-step loop of an episode (or of an evaluation, with `policy`)."""
+def make_loop(cfg: TrainCfg, stream, policy: str = EXPERT, fallback_policy: str | None = None):
+    """The lock-step loop of an episode (or of an evaluation, with `policy`, and the loop's
+    `fallback_policy` if given)."""
     from server.io.ingest import FrameStore
     from server.loop.teleop_loop import LoopCfg, TeleopLoop
 
     loop_cfg = LoopCfg(realtime=False, policy=policy, timestep=cfg.timestep, eta=cfg.eta,
-                       omega_n=cfg.omega_n)
+                       omega_n=cfg.omega_n, fallback_policy=fallback_policy)
     return TeleopLoop(loop_cfg, FrameStore(stale_after_s=loop_cfg.safety.stale_after_s),
                       stream=stream)
 

@@ -260,6 +260,7 @@ def build_report(loop: TeleopLoop, cfg: HeadlessCfg, wall_s: float, store: Frame
             **loop.calibration_origin, **calibration_summary(loop.calibration)}),
         "safety_holds": loop.safety.holds,
         "policy_inputs": loop.policy_inputs(),
+        "handover": loop.handover,
         "pelvis_height_min_m": loop.pelvis_height_min_m,
         # The task scene's state at the end (sim/scenes.py): success, tally, best, attempts.
         "scene": {**loop.scene_status.as_dict(), "objects": list(loop.sim.scene.objects)},

@@ -79,6 +79,7 @@ class LoopStatus:
             "last_listener_error": self.last_listener_error,
             "commands": self.command_stats(),
             "policy_inputs": self.policy_inputs(),
+            "handover": getattr(self, "handover", None),
             "scene": {**self.scene_status.as_dict(), "objects": list(self.sim.scene.objects),
                       "throw_speed_mps": self.throw_speed_mps},
             **{key: extra() for key, extra in self.status_extras.items()},

@@ -96,6 +96,12 @@ class LoopCfg:
             over this long [s], the velocity feedforward faded in with them; 0 engages at once.
         engage_gate_m: Resume is refused while either mapped hand is further than this from the
             robot's [m], unless the operator confirms (`Resume(confirm=True)`).
+        fallback_policy: A policy (e.g. "loco-ik") that takes over, in the same simulation and
+            without a pause, when the running policy's inputs become unlike its training
+            (a student's `input_range`, policies/input_range.py): built beside the student,
+            swapped in at the tick the read-out first flags, reported in status and the report
+            (`handover`). None (the default): no handover. Once: switch back with a policy
+            command.
         target_velocity: Where the feedforward velocity q̇_t comes from: "stream" (the
             default), the joint targets' velocity at the newest operator sample (a quadratic
             through the last three targets on their samples' capture times; measured 2.7 ms less
@@ -134,6 +140,7 @@ class LoopCfg:
     latency_window_s: float = 10.0
     engage_s: float = 2.0
     engage_gate_m: float = 0.35
+    fallback_policy: str | None = None
     target_velocity: Literal["backward", "stream", "jacobian"] = "stream"
     predict_s: float = 0.0
     scene: str = "none"
@@ -181,6 +188,7 @@ class _Built:
     arms: np.ndarray
     robot_pose: RobotCalibrationPose
     standing_links: tuple[np.ndarray, np.ndarray]
+    fallback: tuple[Policy, JointGains] | None = None
 
 
 class TeleopLoop(LoopCommands, LoopStatus):
@@ -297,14 +305,27 @@ class TeleopLoop(LoopCommands, LoopStatus):
                               f"{self.cfg.policy_hz:g} Hz: pass --policy-hz {1 / period:g}")
         inertia = (self._inertia if self._inertia is not None
                    else calibrated_inertia(self.cfg.gains_file, sim.joint_names))
-        gains = JointGains(sim.joint_names, inertia)
-        gains.own(policy.gains, policy.gain_mask)
-        gains.feedforward_mask = getattr(policy, "feedforward_mask", None)
+
+        def gains_of(policy: Policy) -> JointGains:
+            gains = JointGains(sim.joint_names, inertia)
+            gains.own(policy.gains, policy.gain_mask)
+            gains.feedforward_mask = getattr(policy, "feedforward_mask", None)
+            return gains
+
+        fallback = None
+        name = self.cfg.fallback_policy
+        if name and name != policy_name and getattr(policy, "input_range", None) is not None:
+            if policy_base_mode(name) != base_mode:
+                raise ServerError(f"fallback policy {name} needs the {policy_base_mode(name)} "
+                                  f"base, {policy.name} runs on {base_mode}")
+            backup = make_policy(name, sim)
+            fallback = (backup, gains_of(backup))
         arms = np.array([g1.joint_group(n) == "arms" for n in sim.joint_names])
         return _Built(name=policy_name, sim=sim, scene=scene, base_mode=base_mode, policy=policy,
-                      gains=gains, default_pose=sim.pose_vector(g1.STANDING_POSE),
+                      gains=gains_of(policy), default_pose=sim.pose_vector(g1.STANDING_POSE),
                       stand_pelvis=sim.pelvis_pose(), arms=arms,
-                      robot_pose=robot_calibration_pose(), standing_links=standing_link_poses())
+                      robot_pose=robot_calibration_pose(), standing_links=standing_link_poses(),
+                      fallback=fallback)
 
     def _install_build(self, built: _Built) -> None:
         """Swap a prepared simulation and policy in (the loop thread, at the top of a tick).
@@ -354,6 +375,8 @@ class TeleopLoop(LoopCommands, LoopStatus):
                                                   "estimates": None}
         self.policy.reset(self._robot_state(), self.default_pose)
         self._policy_name = built.name
+        self._fallback = built.fallback
+        self.handover: dict | None = None
         # Freeing the old model, data and policy takes 10-25 ms (measured), holding the
         # interpreter lock, so a worker thread would stall the loop as much: the paced loop frees
         # them in the slack before its next deadline instead (`_run_paced`).
@@ -493,6 +516,8 @@ class TeleopLoop(LoopCommands, LoopStatus):
                 stage["policy"] = self._timed("policy", start)
             except Exception as exc:  # noqa: BLE001 - a policy failure must not stop the robot
                 output = self._policy_failed(exc, robot)
+            if self._fallback is not None and teleoperating:
+                self._hand_over_if_unlike_training(robot)
             start = time.perf_counter_ns()
             if output is not None:
                 self._install(output.joint_targets, output.harness_target,
@@ -546,6 +571,27 @@ class TeleopLoop(LoopCommands, LoopStatus):
         if self.ticks % 100 == 0:
             self._refresh_estimates()
         self._snapshot = self._make_snapshot(frame, targets, torque)
+
+    def _hand_over_if_unlike_training(self, robot: RobotState) -> None:
+        """Swap the fallback policy in when the running one's inputs are first unlike its
+        training (`LoopCfg.fallback_policy`); this tick keeps the targets already computed."""
+        monitor = getattr(self.policy, "input_range", None)
+        if monitor is None or not monitor.unlike_training or self._fallback is None:
+            return
+        summary = monitor.summary()
+        backup, gains = self._fallback
+        self._fallback = None
+        backup.reset(robot, self.default_pose)
+        self.handover = {
+            "from": self.policy.name, "to": backup.name, "at_s": round(self.sim.time, 3),
+            "reason": f"inputs unlike training: {summary['worst_input']} at "
+                      f"{summary['worst_z']:.0f} standard deviations (median "
+                      f"{summary['median_z']:.1f} over 2 s)"}
+        self._retired.append(self.policy)
+        self.policy, self.gains = backup, gains
+        self._kp, self._kd, self._eta = gains.compute(self.tuning)
+        self._policy_name = self.cfg.fallback_policy or backup.name
+        self._status_dirty = True
 
     def _soft_engage(self, t: float, robot: RobotState, mapped):
         """The link targets for this tick: the mapped ones, or on their way there from the

@@ -55,7 +55,8 @@ LOOP_RENAMES = {"gains_file": "--gains", "realtime": "--fast",
                 "throw_speed_mps": "--throw-speed"}
 # Values a flag can set that differ from any default; str fields need a valid choice.
 STR_VALUES = {"policy": "loco-ik", "source": "mocap", "base_mode": "fixed",
-              "gains_file": "gains.json", "target_velocity": "backward", "scene": "paddle"}
+              "gains_file": "gains.json", "target_velocity": "backward", "scene": "paddle",
+              "fallback_policy": "loco-ik"}
 
 
 def _setting(name: str, default, flag: str) -> tuple[list[str], object]:
