@@ -314,9 +314,10 @@ class TeleopLoop(LoopCommands, LoopStatus):
 
         fallback = None
         name = self.cfg.fallback_policy
+        fallback_base = policy_base_mode(name) if name else None  # an unknown name: refused now
         if name and name != policy_name and getattr(policy, "input_range", None) is not None:
-            if policy_base_mode(name) != base_mode:
-                raise ServerError(f"fallback policy {name} needs the {policy_base_mode(name)} "
+            if fallback_base != base_mode:
+                raise ServerError(f"fallback policy {name} needs the {fallback_base} "
                                   f"base, {policy.name} runs on {base_mode}")
             backup = make_policy(name, sim)
             fallback = (backup, gains_of(backup))
@@ -377,6 +378,7 @@ class TeleopLoop(LoopCommands, LoopStatus):
         self._policy_name = built.name
         self._fallback = built.fallback
         self.handover: dict | None = None
+        self._fresh_targets = False
         # Freeing the old model, data and policy takes 10-25 ms (measured), holding the
         # interpreter lock, so a worker thread would stall the loop as much: the paced loop frees
         # them in the slack before its next deadline instead (`_run_paced`).
@@ -505,6 +507,10 @@ class TeleopLoop(LoopCommands, LoopStatus):
                 policy_targets = self._standing_targets(robot, state)
             stage["mapping"] = self._timed("mapping", start)
             policy_targets = targets if teleoperating else policy_targets
+            if self._fallback is not None and teleoperating:
+                # On the read-out of the last tick, before this one's targets: the fallback
+                # acts this tick under its own gains.
+                self._hand_over_if_unlike_training(robot)
             start = time.perf_counter_ns()
             try:
                 observation = self.policy.observe(PolicyInput(
@@ -516,8 +522,6 @@ class TeleopLoop(LoopCommands, LoopStatus):
                 stage["policy"] = self._timed("policy", start)
             except Exception as exc:  # noqa: BLE001 - a policy failure must not stop the robot
                 output = self._policy_failed(exc, robot)
-            if self._fallback is not None and teleoperating:
-                self._hand_over_if_unlike_training(robot)
             start = time.perf_counter_ns()
             if output is not None:
                 self._install(output.joint_targets, output.harness_target,
@@ -574,7 +578,8 @@ class TeleopLoop(LoopCommands, LoopStatus):
 
     def _hand_over_if_unlike_training(self, robot: RobotState) -> None:
         """Swap the fallback policy in when the running one's inputs are first unlike its
-        training (`LoopCfg.fallback_policy`); this tick keeps the targets already computed."""
+        training (`LoopCfg.fallback_policy`), before it acts this tick. The first targets after
+        the change get no velocity feedforward (one policy's targets are not the other's)."""
         monitor = getattr(self.policy, "input_range", None)
         if monitor is None or not monitor.unlike_training or self._fallback is None:
             return
@@ -591,6 +596,7 @@ class TeleopLoop(LoopCommands, LoopStatus):
         self.policy, self.gains = backup, gains
         self._kp, self._kd, self._eta = gains.compute(self.tuning)
         self._policy_name = self.cfg.fallback_policy or backup.name
+        self._fresh_targets = True
         self._status_dirty = True
 
     def _soft_engage(self, t: float, robot: RobotState, mapped):
@@ -680,6 +686,11 @@ class TeleopLoop(LoopCommands, LoopStatus):
     def _install(self, joint_targets: np.ndarray, harness, gravity_mask) -> None:
         previous = self._q_target
         self._q_target = np.asarray(joint_targets, float).copy()
+        if self._fresh_targets:  # a handover: no velocity across two policies' targets
+            self._fresh_targets = False
+            previous = self._q_target
+            if self._targets_history is not None:
+                self._targets_history.clear()
         stream_rate = None
         if self._targets_history is not None:
             if self._tick_frame is None:

@@ -9,6 +9,7 @@ rolled fast, both feet kicking). The expected moment comes from the student's ow
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 
 from console.format import latency_tracking_markdown
@@ -38,13 +39,21 @@ def test_the_fallback_takes_over_when_the_student_is_first_unlike_training():
     loop = _loop("loco-ik")
     student = loop.policy
     assert loop.status()["handover"] is None
-    for _ in range(600):  # 12 s: calibrated at 2 s, the limbs fade in from 3 s
+    while loop.handover is None and loop.ticks < 600:
+        loop.tick()
+    # The fallback's first targets get no feedforward velocity: the jump from the student's
+    # targets to its own is not a motion of the operator.
+    assert loop.handover is not None and not np.any(loop._qd_target)
+    loop.tick()
+    assert np.any(loop._qd_target)  # from the next tick on, the fallback's own
+    while loop.ticks < 600:  # 12 s: calibrated at 2 s, the limbs fade in from 3 s
         loop.tick()
     flagged = student.input_range.first_unlike_tick
     assert flagged is not None
     handover = loop.handover
     assert handover is not None and (handover["from"], handover["to"]) == ("student", "loco-ik")
-    assert handover["at_s"] == pytest.approx(flagged * loop.cfg.policy_period_s,
+    # The tick after the read-out first flagged (it flags as the student acts).
+    assert handover["at_s"] == pytest.approx((flagged + 1) * loop.cfg.policy_period_s,
                                              abs=1.5 * loop.cfg.policy_period_s)
     assert "unlike training" in handover["reason"]
     status = loop.status()
