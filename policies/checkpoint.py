@@ -32,6 +32,7 @@ from policies.observation import (
 )
 
 __all__ = ["CheckpointMetadata", "CheckpointPolicy", "LoadedCheckpoint", "export_checkpoint",
+           "onnx_initializers",
            "load_checkpoint"]
 
 METADATA_KEY = "extremcontrol"
@@ -133,6 +134,17 @@ class LoadedCheckpoint:
     metadata: CheckpointMetadata
     layout: ObservationLayout
     run: Callable[[np.ndarray], np.ndarray] = field(repr=False)
+
+
+def onnx_initializers(path: str | os.PathLike, names: Sequence[str] | None = None
+                      ) -> dict[str, np.ndarray]:
+    """The constant tensors (weights, normalisation) of an ONNX file by name; `names` picks
+    some (the others are not converted)."""
+    import onnx
+    from onnx import numpy_helper
+
+    return {t.name: numpy_helper.to_array(t) for t in onnx.load(str(path)).graph.initializer
+            if names is None or t.name in names}
 
 
 def _onnx_runner(path: Path, threads: int):

@@ -82,8 +82,8 @@ class InputRange:
         if not np.all(self.std > 0.0) or window_ticks < 1 or not period_s > 0.0:
             raise ValueError("std must be positive, window_ticks at least 1, period_s > 0")
         self.names, self.threshold, self.period_s = list(names), float(threshold), period_s
-        self._largest: deque[float] = deque(maxlen=int(window_ticks))
-        self._worst: deque[tuple[float, int]] = deque(maxlen=int(window_ticks))
+        self._window: deque[tuple[float, int]] = deque(maxlen=int(window_ticks))  # (|z|, k)
+        self._median: float | None = None  # of the full window, set by `update`
         self.unlike_s = 0.0  # seconds of ticks whose window was unlike training
         self.peak_median_z = 0.0  # the largest window median so far
         self.ticks = 0
@@ -92,35 +92,32 @@ class InputRange:
     def reset(self) -> None:
         """Forget the window (a new run); the seconds unlike training, the peak median and
         the tick counts are kept."""
-        self._largest.clear()
-        self._worst.clear()
+        self._window.clear()
+        self._median = None
 
     def update(self, observation: np.ndarray) -> None:
-        """Take one tick's observation, (n,)."""
+        """Take one tick's observation, (n,); the window's median is computed here, once."""
         z = np.abs(np.asarray(observation, float).ravel() - self.mean) / self.std
         k = int(np.argmax(z))
-        self._largest.append(float(z[k]))
-        self._worst.append((float(z[k]), k))
+        self._window.append((float(z[k]), k))
         self.ticks += 1
-        median = self.median_z
-        if median is not None:
-            self.peak_median_z = max(self.peak_median_z, median)
-            if median > self.threshold:
-                self.unlike_s += self.period_s
-                if self.first_unlike_tick is None:
-                    self.first_unlike_tick = self.ticks
+        if len(self._window) < (self._window.maxlen or 0):
+            return  # a few ticks' median is as noisy as one tick's
+        self._median = float(np.median([largest for largest, _ in self._window]))
+        self.peak_median_z = max(self.peak_median_z, self._median)
+        if self._median > self.threshold:
+            self.unlike_s += self.period_s
+            if self.first_unlike_tick is None:
+                self.first_unlike_tick = self.ticks
 
     @property
     def median_z(self) -> float | None:
-        """The window's median of each tick's largest |z|; None until the window is full (a
-        few ticks' median is as noisy as one tick's)."""
-        full = len(self._largest) == self._largest.maxlen
-        return float(np.median(self._largest)) if full else None
+        """The window's median of each tick's largest |z|; None until the window is full."""
+        return self._median
 
     @property
     def unlike_training(self) -> bool:
-        median = self.median_z
-        return median is not None and median > self.threshold
+        return self._median is not None and self._median > self.threshold
 
     def summary(self) -> dict:
         """For status and reports: the window's median largest |z| (None until 2 s of ticks),
@@ -128,11 +125,11 @@ class InputRange:
         threshold, the seconds so far unlike training and the largest window median so far."""
         common = {"threshold": self.threshold, "unlike_s": round(self.unlike_s, 2),
                   "peak_median_z": round(self.peak_median_z, 2)}
-        if not self._worst:
+        if not self._window:
             return {"median_z": None, "unlike_training": False, "worst_input": None,
                     "worst_z": None, **common}
-        z, k = max(self._worst)
-        median = self.median_z
+        z, k = max(self._window)
+        median = self._median
         return {"median_z": None if median is None else round(median, 2),
                 "unlike_training": self.unlike_training, "worst_input": self.names[k],
                 "worst_z": round(z, 1), **common}

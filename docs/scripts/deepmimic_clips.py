@@ -29,12 +29,13 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[2]
 sys.path[:0] = [str(ROOT)]
 
+from policies.training.config import DEEPMIMIC_CLIPS  # noqa: E402
 from server.operators.deepmimic import six_link_clip  # noqa: E402
 from server.operators.six_link_clip import write_six_link_clip  # noqa: E402
 
 WHEEL = "pybullet==3.2.7"
-#: The clips `policies.training.config.DEEPMIMIC_CLIPS` holds out, without their prefix.
-MOTIONS = ("walk", "dance_a", "dance_b", "punch", "kick", "spin")
+#: The clips training holds out by default, without their prefix.
+MOTIONS = tuple(name.removeprefix("deepmimic_") for name in DEEPMIMIC_CLIPS)
 MOTION_PATH = "pybullet_data/data/motions/humanoid3d_{}.txt"
 URDF_PATH = "pybullet_data/humanoid/humanoid.urdf"
 

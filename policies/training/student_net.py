@@ -138,15 +138,13 @@ class StudentMLP(nn.Module):
         Raises:
             CheckpointError: Not a student file, or its weights do not fit its widths.
         """
-        import onnx
-        from onnx import numpy_helper
-
+        from policies.checkpoint import onnx_initializers
         from policies.errors import CheckpointError
         from policies.training.student_policy import read_training_metadata
 
         training = read_training_metadata(path)
-        weights = {t.name: torch.from_numpy(numpy_helper.to_array(t).copy())
-                   for t in onnx.load(str(path)).graph.initializer}
+        weights = {name: torch.from_numpy(array.copy())
+                   for name, array in onnx_initializers(path).items()}
         net = cls(int(weights["obs_mean"].shape[0]) if "obs_mean" in weights else 197, 29,
                   tuple(training.get("hidden", ())), training.get("input_clip"))
         try:

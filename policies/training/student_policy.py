@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from policies.base import PolicyOutput
-from policies.checkpoint import CheckpointPolicy
+from policies.checkpoint import CheckpointPolicy, onnx_initializers
 from policies.errors import CheckpointError, PolicyError
 from policies.input_range import InputRange, input_names
 
@@ -134,11 +134,7 @@ def _input_range(path: Path, layout, joint_names: Sequence[str],
                  period_s: float) -> InputRange | None:
     """The read-out of how far the inputs lie from the training data, from the normalisation
     in the file's graph (`obs_mean`, `obs_std`); None for a file without one."""
-    import onnx
-    from onnx import numpy_helper
-
-    weights = {t.name: numpy_helper.to_array(t) for t in onnx.load(str(path)).graph.initializer
-               if t.name in ("obs_mean", "obs_std")}
+    weights = onnx_initializers(path, ("obs_mean", "obs_std"))
     if len(weights) != 2 or weights["obs_mean"].shape != (layout.size,):
         return None
     return InputRange(weights["obs_mean"], np.maximum(weights["obs_std"], 1e-6),

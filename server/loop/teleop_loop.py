@@ -99,7 +99,8 @@ class LoopCfg:
         fallback_policy: A policy (e.g. "loco-ik") that takes over, in the same simulation and
             without a pause, when the running policy's inputs become unlike its training
             (a student's `input_range`, policies/input_range.py): built beside the student,
-            swapped in at the tick the read-out first flags, reported in status and the report
+            swapped in before the policy acts on the tick after the read-out first flags, its
+            first targets without feedforward velocity, reported in status and the report
             (`handover`). None (the default): no handover. Once: switch back with a policy
             command.
         target_velocity: Where the feedforward velocity q̇_t comes from: "stream" (the
